@@ -1,0 +1,60 @@
+# Stratum -- see README.md.  `make` builds, `make test` tests, `make run` serves.
+CC      ?= cc
+OPT     ?= -O3 -march=x86-64-v2
+CFLAGS  ?= $(OPT) -g -std=c11 -D_GNU_SOURCE -Wall -Wextra -Wno-unused-parameter -pthread
+PKGS    := gsl jansson
+CPPFLAGS += -Iinclude -Icore
+LDLIBS_CORE = $(shell pkg-config --libs $(PKGS) 2>/dev/null || echo -lgsl -lgslcblas -ljansson) -lm -pthread
+LDLIBS_SRV  = $(shell pkg-config --libs libmicrohttpd 2>/dev/null || echo -lmicrohttpd)
+B := build
+
+CORE_SRC   := $(sort $(wildcard core/*.c))
+CORE_OBJ   := $(CORE_SRC:%.c=$(B)/%.o)
+CLI_SRC    := $(sort $(wildcard core/cli/*.c))
+CLI_OBJ    := $(CLI_SRC:%.c=$(B)/%.o)
+SRV_SRC    := $(sort $(wildcard server/*.c))
+SRV_OBJ    := $(SRV_SRC:%.c=$(B)/%.o)
+UNIT_SRC   := $(sort $(wildcard tests/unit/*.c))
+UNIT_BIN   := $(UNIT_SRC:tests/unit/%.c=$(B)/tests/%)
+
+.PHONY: all deps test test-unit test-api test-web run bench check clean
+all: deps $(B)/stratum $(if $(SRV_SRC),$(B)/stratumd)
+
+deps:
+	@scripts/deps.sh build
+
+$(B)/%.o: %.c $(wildcard include/stratum/*.h core/*.h server/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) $(CPPFLAGS) $(CFLAGS) -c -o $@ $<
+
+$(B)/libstratum.a: $(CORE_OBJ)
+	@rm -f $@; ar rcs $@ $^
+
+$(B)/stratum: $(CLI_OBJ) $(B)/libstratum.a
+	$(CC) $(CFLAGS) -o $@ $^ $(LDLIBS_CORE)
+
+$(B)/stratumd: $(SRV_OBJ) $(B)/libstratum.a
+	$(CC) $(CFLAGS) -o $@ $^ $(LDLIBS_SRV) $(LDLIBS_CORE)
+
+$(B)/tests/%: tests/unit/%.c tests/unit/check.h $(B)/libstratum.a
+	@mkdir -p $(dir $@)
+	$(CC) $(CPPFLAGS) $(CFLAGS) -Itests/unit -o $@ $< $(B)/libstratum.a $(LDLIBS_CORE)
+
+test: 
+	@scripts/deps.sh test
+	@$(MAKE) --no-print-directory all $(UNIT_BIN)
+	@scripts/test.sh
+
+run: all
+	@scripts/run.sh
+
+bench: all
+	@scripts/bench.sh
+
+# Exported symbols of the core must carry the st_ prefix.
+check: $(B)/libstratum.a
+	@bad=$$(nm -g --defined-only $(B)/libstratum.a | awk 'NF==3 && $$2 ~ /[TDRB]/ {print $$3}' | grep -v '^st_' || true); \
+	if [ -n "$$bad" ]; then echo "check: exported symbols without st_ prefix:"; echo "$$bad"; exit 1; fi; echo "check: symbols ok"
+
+clean:
+	rm -rf $(B)

@@ -1,0 +1,340 @@
+/* forces.c -- the cell list and every force law of MODEL.md.
+ *
+ * Pair forces (repulsion, adhesion) are evaluated over a cell list whose bins
+ * are at least the cut-off wide, each unordered pair once, in an order fixed
+ * by the cells' array order and positions alone (so results are bit-identical
+ * for identical states). Membrane adhesion and the rotational force loop only
+ * over the cells they concern, and only when the scene names them. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+#define ALWAYS_INLINE static inline __attribute__((always_inline))
+
+double st_adhesion_f(double b, double gamma) {
+    double c = sqrt(1.0 / (2.0 * gamma));
+    return (b + c) * exp(-gamma * (b + c) * (b + c)) - c * exp(-gamma * (b * b + c * c));
+}
+
+/* f'(b), for the stiffness bound. */
+static double adhesion_df(double b, double gamma) {
+    double c = sqrt(1.0 / (2.0 * gamma));
+    double e1 = exp(-gamma * (b + c) * (b + c)), e2 = exp(-gamma * (b * b + c * c));
+    return e1 * (1.0 - 2.0 * gamma * (b + c) * (b + c)) + 2.0 * gamma * b * c * e2;
+}
+
+/* ----- cell list ------------------------------------------------------------ */
+
+/* Bin the cells at pos. Bins are rc wide (at least), x and y periodic. */
+static int bins_build(st_sim *s, const double *pos) {
+    const st_params *p = s->P;
+    int n = s->n;
+    double rc = s->rc;
+    double zmin = 0, zmax = 0;
+    if (n) zmin = zmax = pos[2];
+    for (int i = 1; i < n; i++) {
+        double z = pos[3 * i + 2];
+        if (z < zmin) zmin = z;
+        if (z > zmax) zmax = z;
+    }
+    int nbx = (int)(p->width / rc), nby = (int)(p->depth / rc);
+    if (nbx < 1) nbx = 1;
+    if (nby < 1) nby = 1;
+    double span = zmax - zmin;
+    int nbz = (int)(span / rc) + 1;
+    if (nbz > 1 << 20) nbz = 1 << 20; /* absurd spans are caught by the guard; keep the list finite */
+    s->nbx = nbx;
+    s->nby = nby;
+    s->nbz = nbz;
+    s->bwx = p->width / nbx;
+    s->bwy = p->depth / nby;
+    s->bwz = rc;
+    s->zmin = zmin;
+    long nb = (long)nbx * nby * nbz;
+    if (nb + 1 > s->bins_cap) {
+        long cap = s->bins_cap ? s->bins_cap : 64;
+        while (cap < nb + 1) cap *= 2;
+        int *q = realloc(s->bin_start, sizeof(int) * (size_t)cap);
+        if (!q) return -1;
+        s->bin_start = q;
+        s->bins_cap = (int)cap;
+    }
+    s->nbins = (int)nb;
+    int *start = s->bin_start;
+    memset(start, 0, sizeof(int) * (size_t)(nb + 1));
+    double ibx = 1.0 / s->bwx, iby = 1.0 / s->bwy, ibz = 1.0 / rc;
+    for (int i = 0; i < n; i++) {
+        int bx = (int)(pos[3 * i] * ibx), by = (int)(pos[3 * i + 1] * iby), bz = (int)((pos[3 * i + 2] - zmin) * ibz);
+        if (bx >= nbx) bx = nbx - 1;
+        if (bx < 0) bx = 0;
+        if (by >= nby) by = nby - 1;
+        if (by < 0) by = 0;
+        if (bz >= nbz) bz = nbz - 1;
+        if (bz < 0) bz = 0;
+        int b = (bz * nby + by) * nbx + bx;
+        s->cell_bin[i] = b;
+        start[b + 1]++;
+    }
+    for (long b = 0; b < nb; b++) start[b + 1] += start[b];
+    /* Stable fill: cells of a bin in array order. Use bin_start shifted. */
+    for (int i = 0; i < n; i++) {
+        int b = s->cell_bin[i];
+        s->bin_cells[start[b]++] = i;
+    }
+    for (long b = nb; b > 0; b--) start[b] = start[b - 1];
+    start[0] = 0;
+    return 0;
+}
+
+/* Distinct neighbour bins of b with index > b (periodic x, y; open z). */
+static int neighbour_bins(const st_sim *s, int bx, int by, int bz, int *out) {
+    int b0 = (bz * s->nby + by) * s->nbx + bx, m = 0;
+    for (int dz = -1; dz <= 1; dz++) {
+        int z = bz + dz;
+        if (z < 0 || z >= s->nbz) continue;
+        for (int dy = -1; dy <= 1; dy++) {
+            int y = (by + dy + s->nby) % s->nby;
+            for (int dx = -1; dx <= 1; dx++) {
+                int x = (bx + dx + s->nbx) % s->nbx;
+                int b = (z * s->nby + y) * s->nbx + x;
+                if (b <= b0) continue;
+                int dup = 0;
+                for (int k = 0; k < m; k++)
+                    if (out[k] == b) dup = 1;
+                if (!dup) out[m++] = b;
+            }
+        }
+    }
+    return m;
+}
+
+/* ----- pair forces ---------------------------------------------------------- */
+
+typedef struct {
+    double w, d, hw, hd, rc2;
+    int rep, adh, paper;
+    double k, lfloor, alpha, gamma, c, ec;   /* ec = exp(-gamma c^2) */
+    double m, ld;
+    long npairs, clamps, zero;
+    double *lam;                              /* per-cell stiffness sums (mode 1) */
+} pctx;
+
+ALWAYS_INLINE void pair(const st_sim *s, const double *pos, double *f, int i, int j, pctx *c, int mode) {
+    double dx = pos[3 * j] - pos[3 * i], dy = pos[3 * j + 1] - pos[3 * i + 1], dz = pos[3 * j + 2] - pos[3 * i + 2];
+    if (dx > c->hw) dx -= c->w;
+    else if (dx < -c->hw) dx += c->w;
+    if (dy > c->hd) dy -= c->d;
+    else if (dy < -c->hd) dy += c->d;
+    double d2 = dx * dx + dy * dy + dz * dz;
+    if (d2 >= c->rc2) return;
+    c->npairs++;
+    double l = 1.0;
+    if (s->sib[i] == j) l = c->ld + (1.0 - c->ld) * s->age[i] / c->m;
+    double d = sqrt(d2), ux, uy, uz;
+    if (d > 0) {
+        double inv = 1.0 / d;
+        ux = dx * inv;
+        uy = dy * inv;
+        uz = dz * inv;
+    } else {
+        /* Complete overlap: push j up and i down, deterministically. */
+        ux = 0;
+        uy = 0;
+        uz = (j > i) ? 1.0 : -1.0;
+        c->zero++;
+    }
+    double sep = d - l, g, dg = 0;
+    if (sep < 0) {
+        if (!c->rep) return;
+        double arg = 1.0 + sep; /* l_f = 1 */
+        if (arg < c->lfloor) {
+            arg = c->lfloor;
+            c->clamps++;
+        }
+        g = c->k * log(arg);
+        if (mode) dg = c->k / arg;
+    } else if (sep <= 1.0) {
+        if (!c->adh) return;
+        double b = c->paper ? sep : 2.0 * sep / l, bc = b + c->c;
+        /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
+        double e1 = exp(-c->gamma * bc * bc), e2 = exp(-c->gamma * b * b) * c->ec;
+        g = -c->alpha * (bc * e1 - c->c * e2);
+        if (mode) {
+            double df = e1 * (1.0 - 2.0 * c->gamma * bc * bc) + 2.0 * c->gamma * b * c->c * e2;
+            dg = -c->alpha * df * (c->paper ? 1.0 : 2.0 / l);
+        }
+    } else {
+        return;
+    }
+    if (mode == 0) {
+        double fx = g * ux, fy = g * uy, fz = g * uz;
+        f[3 * i] += fx;
+        f[3 * i + 1] += fy;
+        f[3 * i + 2] += fz;
+        f[3 * j] -= fx;
+        f[3 * j + 1] -= fy;
+        f[3 * j + 2] -= fz;
+    } else {
+        double b = fmax(fabs(dg), d > 0 ? fabs(g) / d : fabs(dg));
+        c->lam[i] += b;
+        c->lam[j] += b;
+    }
+}
+
+ALWAYS_INLINE void pairs_loop(st_sim *s, const double *pos, double *f, pctx *c, int mode) {
+    int nb[27];
+    for (int bz = 0; bz < s->nbz; bz++)
+        for (int by = 0; by < s->nby; by++)
+            for (int bx = 0; bx < s->nbx; bx++) {
+                int b = (bz * s->nby + by) * s->nbx + bx;
+                int b0 = s->bin_start[b], b1 = s->bin_start[b + 1];
+                if (b0 == b1) continue;
+                int m = neighbour_bins(s, bx, by, bz, nb);
+                for (int ii = b0; ii < b1; ii++) {
+                    int i = s->bin_cells[ii];
+                    for (int jj = ii + 1; jj < b1; jj++) pair(s, pos, f, i, s->bin_cells[jj], c, mode);
+                    for (int k = 0; k < m; k++) {
+                        int e0 = s->bin_start[nb[k]], e1 = s->bin_start[nb[k] + 1];
+                        for (int jj = e0; jj < e1; jj++) pair(s, pos, f, i, s->bin_cells[jj], c, mode);
+                    }
+                }
+            }
+}
+
+static void ctx_init(const st_sim *s, pctx *c) {
+    const st_params *p = s->P;
+    memset(c, 0, sizeof *c);
+    c->w = p->width;
+    c->d = p->depth;
+    c->hw = 0.5 * p->width;
+    c->hd = 0.5 * p->depth;
+    c->rc2 = s->rc * s->rc;
+    c->rep = p->has_repulsion;
+    c->adh = p->has_adhesion;
+    c->paper = p->adhesion_form == ST_ADHESION_PAPER;
+    c->k = p->k;
+    c->lfloor = p->log_floor;
+    c->alpha = p->alpha;
+    c->gamma = p->gamma;
+    c->c = sqrt(1.0 / (2.0 * p->gamma));
+    c->ec = exp(-p->gamma * c->c * c->c);
+    c->m = p->m;
+    c->ld = p->spring_length;
+}
+
+/* ----- membrane adhesion and rotation ------------------------------------- */
+
+static void membrane_forces(const st_sim *s, const double *pos, double *f) {
+    const st_params *p = s->P;
+    double w = p->width, dp = p->depth;
+    for (int i = 0; i < s->n; i++) {
+        if (!s->attached[i]) continue;
+        double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
+        if (a == 0) continue;
+        const double *r = pos + 3 * i;
+        if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
+            double vx = s->anchor[2 * i] - r[0], vy = s->anchor[2 * i + 1] - r[1], vz = -r[2];
+            if (vx > 0.5 * w) vx -= w;
+            else if (vx < -0.5 * w) vx += w;
+            if (vy > 0.5 * dp) vy -= dp;
+            else if (vy < -0.5 * dp) vy += dp;
+            double da = sqrt(vx * vx + vy * vy + vz * vz);
+            if (da <= 0 || da >= p->detach) continue;
+            double g = -a * st_adhesion_f(2.0 * da, p->gamma) / da;
+            f[3 * i] += g * vx;
+            f[3 * i + 1] += g * vy;
+            f[3 * i + 2] += g * vz;
+        } else {
+            double z = r[2];
+            if (z <= 0 || z >= p->detach) continue;
+            f[3 * i + 2] += a * st_adhesion_f(2.0 * z, p->gamma);
+        }
+    }
+}
+
+static void rotational_forces(const st_sim *s, const double *pos, double *f) {
+    const st_params *p = s->P;
+    double w = p->width, dp = p->depth;
+    for (int i = 0; i < s->n; i++) {
+        int j = s->sib[i];
+        if (j < 0 || s->type[i] != 1) continue; /* i is the daughter D, j the parent P */
+        double vx = pos[3 * i] - pos[3 * j], vy = pos[3 * i + 1] - pos[3 * j + 1], vz = pos[3 * i + 2] - pos[3 * j + 2];
+        if (vx > 0.5 * w) vx -= w;
+        else if (vx < -0.5 * w) vx += w;
+        if (vy > 0.5 * dp) vy -= dp;
+        else if (vy < -0.5 * dp) vy += dp;
+        double v2 = vx * vx + vy * vy + vz * vz;
+        if (!(v2 > 0)) continue;
+        double cz = vz / sqrt(v2);
+        if (cz > 1) cz = 1;
+        if (cz < -1) cz = -1;
+        double phi = acos(cz);
+        double nx = -vx * vz, ny = -vy * vz, nz = v2 - vz * vz;
+        double nn = sqrt(nx * nx + ny * ny + nz * nz);
+        if (!(nn > 0)) continue;
+        double g = p->k_phi * phi / nn;
+        f[3 * i] += g * nx;
+        f[3 * i + 1] += g * ny;
+        f[3 * i + 2] += g * nz;
+    }
+}
+
+/* ----- the right-hand side -------------------------------------------------- */
+
+void st_rhs(st_sim *s, const double *pos, double *vel) {
+    const st_params *p = s->P;
+    memset(vel, 0, sizeof(double) * 3 * (size_t)s->n);
+    s->nevals++;
+    if (p->has_repulsion || p->has_adhesion) {
+        pctx c;
+        ctx_init(s, &c);
+        if (bins_build(s, pos) == 0) pairs_loop(s, pos, vel, &c, 0);
+        s->npairs = c.npairs;
+        s->clamps += c.clamps;
+        s->zero_dist += c.zero;
+    }
+    if (p->has_membrane_adhesion) membrane_forces(s, pos, vel);
+    if (p->has_rotational) rotational_forces(s, pos, vel);
+    /* eta = 1: velocities equal forces. */
+}
+
+double st_lambda_max(st_sim *s, const double *pos) {
+    const st_params *p = s->P;
+    if (!s->n) return 0;
+    double *lam = s->work; /* scratch: first n doubles */
+    memset(lam, 0, sizeof(double) * (size_t)s->n);
+    if (p->has_repulsion || p->has_adhesion) {
+        pctx c;
+        ctx_init(s, &c);
+        c.lam = lam;
+        long clamps = s->clamps;
+        if (bins_build(s, pos) == 0) pairs_loop(s, pos, NULL, &c, 1);
+        s->clamps = clamps;
+    }
+    if (p->has_membrane_adhesion) {
+        for (int i = 0; i < s->n; i++) {
+            if (!s->attached[i]) continue;
+            double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
+            const double *r = pos + 3 * i;
+            double da = p->membrane_mode == ST_MEMBRANE_ANCHOR ? fabs(r[2]) : r[2];
+            if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
+                double vx = s->anchor[2 * i] - r[0], vy = s->anchor[2 * i + 1] - r[1];
+                if (vx > 0.5 * p->width) vx -= p->width;
+                else if (vx < -0.5 * p->width) vx += p->width;
+                if (vy > 0.5 * p->depth) vy -= p->depth;
+                else if (vy < -0.5 * p->depth) vy += p->depth;
+                da = sqrt(vx * vx + vy * vy + r[2] * r[2]);
+            }
+            if (da < 0 || da >= p->detach) continue;
+            double dg = fabs(2.0 * a * adhesion_df(2.0 * da, p->gamma));
+            double gd = da > 0 ? fabs(a * st_adhesion_f(2.0 * da, p->gamma) / da) : dg;
+            lam[i] += 0.5 * fmax(dg, gd); /* doubled below like a pair's */
+        }
+    }
+    double mx = 0;
+    for (int i = 0; i < s->n; i++)
+        if (2.0 * lam[i] > mx) mx = 2.0 * lam[i];
+    return mx;
+}

@@ -1,0 +1,202 @@
+/* internal.h -- private structures of the core. Nothing outside core/ (and
+ * the unit tests) includes this; clients see only include/stratum/sim.h. */
+#ifndef STRATUM_INTERNAL_H
+#define STRATUM_INTERNAL_H
+
+#include <stdint.h>
+#include <gsl/gsl_rng.h>
+#include <gsl/gsl_histogram.h>
+#include "stratum/sim.h"
+
+/* ===== Parameters (one set per protocol phase) ========================= */
+
+enum { ST_MEMBRANE_ANCHOR = 0, ST_MEMBRANE_VERTICAL = 1 };
+enum { ST_ADHESION_REFERENCE = 0, ST_ADHESION_PAPER = 1 };
+enum { ST_DIVISION_ASYMMETRIC = 0 };
+enum { ST_UNITS_MODEL = 0, ST_UNITS_PAPER = 1 };
+
+typedef struct st_params {
+    double width;            /* Base width (x, periodic), CD. Default: 10. */
+    double depth;            /* Base depth (y, periodic), CD. Default: 10. */
+    double height;           /* Nominal height, CD (slough.height default). Default: 10. */
+    int units;               /* Force units of the scene's values. Default: model. */
+
+    int has_repulsion;       /* Component forces.repulsion. */
+    double k;                /* Repulsion spring constant, mfu. Default: 15. */
+    double log_floor;        /* Floor of 1 + s/l_f before the log. Default: 1e-6. */
+
+    int has_adhesion;        /* Component forces.adhesion. */
+    double alpha;            /* Adhesion strength, mfu. Default: 0.02. */
+    double gamma;            /* Adhesion shape. Default: 7. */
+    int adhesion_form;       /* reference (b = 2s/l) or paper (b = s). Default: reference. */
+
+    int has_membrane_adhesion; /* Component forces.membrane_adhesion. */
+    double alpha_prolif;     /* alpha* for proliferative cells, mfu. Default: 50. */
+    double alpha_diff;       /* alpha* for differentiated cells, mfu. Default: 0. */
+    int membrane_mode;       /* anchor or vertical. Default: anchor. */
+    double detach;           /* Detachment distance, CD. Default: 1.5. */
+
+    int has_rotational;      /* Component forces.rotational. */
+    double k_phi;            /* Torsional strength, mfu. Default: 1. */
+
+    int has_membrane;        /* Component membrane (the absorbing plane z = 0). */
+    double jiggle;           /* Upper bound of the re-placement height, CD. Default: 0.05. */
+
+    int has_slough;          /* Component slough. */
+    double slough_height;    /* Cells above this z are removed, CD. Default: domain.height. */
+
+    int has_cycle;           /* Component cycle (ageing leads to division). */
+    double m, g1_base, g1_spread, s, g2; /* Phase lengths, h. Defaults: 1, 3, 4, 5, 4. */
+
+    int has_division;        /* Component division (parameters of division). */
+    int division_mode;       /* asymmetric. */
+    double spring_length;    /* l_d, CD. Default: 1e-3. */
+
+    int pin_prolif;          /* Restore proliferative z after each step. Default: false. */
+
+    int integrator;          /* Index into st_integrators. Default: euler. */
+    double dt;               /* Event step, h. Default: 1/120. */
+    double tol;              /* Adaptive: position tolerance, CD. Default: 1e-4. */
+    double dt_min;           /* Adaptive/implicit: smallest sub-step, h. Default: 1e-9. */
+    double newton_tol;       /* Implicit: Newton tolerance, CD. Default: 1e-10. */
+    int max_iter;            /* Implicit: Newton iterations per step. Default: 20. */
+
+    double stats_interval;   /* Sampling interval, h. Default: 6. */
+    int max_cells;           /* Division beyond this stops the job. Default: 100000. */
+    double movement_threshold; /* Largest allowed displacement per step, CD. Default: 1.5. */
+} st_params;
+
+typedef struct st_phase {
+    char name[48];
+    double t_end;            /* Absolute end time of the phase, h (INFINITY for none). */
+    st_params p;
+} st_phase;
+
+/* ===== Integrators ======================================================= */
+
+/* An integrator advances the mechanics over one event step dt: from s->pos it
+ * writes the proposed positions into s->pnew and the velocities at the start
+ * of the step into s->vel. It must not commit. It returns ST_OK or
+ * ST_ERR_UNSTABLE (with err set) when it cannot produce an acceptable step. */
+typedef struct st_integrator {
+    const char *name;
+    const char *doc;
+    st_status (*step)(st_sim *s, double dt, st_error *err);
+} st_integrator;
+
+extern const st_integrator *const st_integrators[]; /* NULL-terminated. */
+int st_integrator_find(const char *name);           /* Index or -1. */
+
+/* ===== Statistics ======================================================== */
+
+typedef struct st_sample {
+    double t;
+    double cells, prolif, diff, attached, attached_prolif;
+    double deaths, death_rate;
+    double vx, vy, vz, speed;
+    double basal_density;
+    double stability_margin;
+    double pairs;
+    double clamps, zero_dist;
+    double rejected;
+} st_sample;
+
+#define ST_NSAMPLE_FIELDS 19 /* doubles in st_sample, t included */
+extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
+
+/* ===== The simulation ==================================================== */
+
+struct st_sim {
+    json_t *scene;           /* Effective scene (owned). */
+    long long seed;
+    int nphases, phase;
+    st_phase *phases;
+    const st_params *P;      /* == &phases[phase].p */
+
+    /* Time. */
+    double t;
+    long steps;
+
+    /* Cells: contiguous arrays, capacity cap. */
+    int n, cap;
+    double *pos;             /* 3n: x, y, z */
+    double *pnew;            /* 3n scratch: proposed positions */
+    double *vel;             /* 3n: velocities (F/eta) at the start of the last step */
+    double *work;            /* 3n x ST_WORK_VECTORS scratch for integrators */
+    double *age, *g1;
+    double *anchor;          /* 2n: attachment point x, y */
+    uint8_t *type;           /* 0 prolif, 1 diff */
+    uint8_t *attached;
+    int *sib;                /* index of the dividing-pair sibling, or -1 */
+    long long *id;
+    long long next_id;
+
+    /* Cell list. */
+    int nbx, nby, nbz, nbins, bins_cap;
+    double bwx, bwy, bwz, zmin, rc;
+    int *bin_start;          /* nbins + 1 */
+    int *bin_cells;          /* cap */
+    int *cell_bin;           /* cap */
+
+    /* Random numbers. */
+    gsl_rng *rng;
+
+    /* Counters. */
+    long npairs;             /* pairs within the cut-off, last evaluation */
+    long nevals;             /* force evaluations */
+    long clamps, zero_dist;  /* log-floor clamps and d = 0 events (total) */
+    long rejected;           /* rejected sub-steps (adaptive/implicit), total */
+    long accepted;           /* accepted sub-steps, total */
+    long deaths_total, deaths_interval, births_total;
+    double integ_h;          /* adaptive integrators' current step, h (0 = unset) */
+
+    /* Statistics. */
+    double next_sample;
+    int nsamples, samples_cap;
+    st_sample *samples;
+    int nheights, heights_cap;
+    double *height_t, *height_z; /* daughters' height at the end of M */
+    gsl_histogram *height_hist;  /* [0, 2] CD, 40 bins */
+    double height_under, height_over;
+};
+
+#define ST_WORK_VECTORS 8
+
+/* ===== Internal functions ================================================ */
+
+/* params.c */
+void st_params_defaults(st_params *p);
+/* Parse a scene object (without "phases") into p; error names the field with
+ * the prefix (may be ""). */
+st_status st_params_parse(json_t *scene, st_params *p, const char *prefix, st_error *err);
+/* Build the phases of a scene: *phases (malloc'ed) and *n. */
+st_status st_phases_build(json_t *scene, st_phase **phases, int *n, st_error *err);
+
+/* cells.c */
+st_status st_cells_reserve(st_sim *s, int cap);
+st_status st_cells_init(st_sim *s, json_t *cells, st_error *err);
+void st_cells_remove(st_sim *s, int i);
+double st_cycle_length(const st_params *p, double g1);
+
+/* forces.c */
+/* Velocities vel = F(pos)/eta for all cells at positions pos (3n). Uses the
+ * cells' types, ages, pairs and attachments as they are. */
+void st_rhs(st_sim *s, const double *pos, double *vel);
+/* Gershgorin bound of the force Jacobian at pos (1/h). */
+double st_lambda_max(st_sim *s, const double *pos);
+/* The adhesion law f(b) of MODEL.md. */
+double st_adhesion_f(double b, double gamma);
+
+/* sim.c */
+st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
+st_status st_sim_step_one(st_sim *s, st_error *err);
+void st_sim_wrap(st_sim *s, double *pos);
+
+/* stats.c */
+st_status st_stats_init(st_sim *s);
+st_status st_stats_sample(st_sim *s);
+st_status st_stats_record_height(st_sim *s, double z);
+void st_stats_compute(st_sim *s, st_sample *out);
+void st_stats_free(st_sim *s);
+
+#endif

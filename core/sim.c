@@ -1,0 +1,414 @@
+/* sim.c -- the simulation life cycle and the event step.
+ *
+ * One event step of length dt, in this order (docs/model.md explains why):
+ *   1. slough: cells with z > H are removed and counted as deaths;
+ *   2. divide: proliferative cells whose age reached their cycle length;
+ *   3. release dividing pairs whose age + dt reaches M (their daughter's
+ *      height is recorded);
+ *   4. detach cells from the membrane beyond the detachment distance;
+ *   5. mechanics: the integrator proposes new positions into scratch; the
+ *      guard checks them (finite, displacement below the threshold); only
+ *      then are they committed and x, y wrapped;
+ *   6. membrane projection with the jiggle (attaches cells);
+ *   7. pinning of proliferative heights;
+ *   8. ages and time advance; statistics are sampled; phases switch.
+ * A failure in 2 or 5 returns before anything of that stage is committed. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+#define T_EPS 1e-9
+
+static void set_phase(st_sim *s, int k) {
+    s->phase = k;
+    s->P = &s->phases[k].p;
+    s->rc = s->P->has_adhesion ? 2.0 : 1.0;
+}
+
+void st_sim_wrap(st_sim *s, double *pos) {
+    double w = s->P->width, d = s->P->depth;
+    for (int i = 0; i < s->n; i++) {
+        double *r = pos + 3 * i;
+        if (r[0] < 0 || r[0] >= w) {
+            r[0] -= w * floor(r[0] / w);
+            if (r[0] >= w) r[0] = 0; /* -tiny + w rounds to w */
+        }
+        if (r[1] < 0 || r[1] >= d) {
+            r[1] -= d * floor(r[1] / d);
+            if (r[1] >= d) r[1] = 0;
+        }
+    }
+}
+
+static st_sim *sim_alloc(void) {
+    st_sim *s = calloc(1, sizeof *s);
+    if (!s) return NULL;
+    s->rng = gsl_rng_alloc(gsl_rng_mt19937);
+    if (!s->rng) {
+        free(s);
+        return NULL;
+    }
+    return s;
+}
+
+void st_sim_free(st_sim *s) {
+    if (!s) return;
+    json_decref(s->scene);
+    free(s->phases);
+    free(s->pos);
+    free(s->pnew);
+    free(s->vel);
+    free(s->work);
+    free(s->age);
+    free(s->g1);
+    free(s->anchor);
+    free(s->type);
+    free(s->attached);
+    free(s->sib);
+    free(s->id);
+    free(s->bin_start);
+    free(s->bin_cells);
+    free(s->cell_bin);
+    if (s->rng) gsl_rng_free(s->rng);
+    st_stats_free(s);
+    free(s);
+}
+
+/* Scene + seed -> s->scene, s->phases. */
+st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err) {
+    if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be a JSON object");
+    json_t *sc = json_deep_copy(scene);
+    if (!sc) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    if (seed >= 0) json_object_set_new(sc, "seed", json_integer(seed));
+    st_phase *ph = NULL;
+    int n = 0;
+    st_status rc = st_phases_build(sc, &ph, &n, err);
+    if (rc) {
+        json_decref(sc);
+        return rc;
+    }
+    json_t *sd = json_object_get(sc, "seed");
+    json_decref(s->scene);
+    free(s->phases);
+    s->scene = sc;
+    s->phases = ph;
+    s->nphases = n;
+    s->seed = sd ? json_integer_value(sd) : 1;
+    return ST_OK;
+}
+
+st_sim *st_sim_new(json_t *scene, long long seed, st_error *err) {
+    st_sim *s = sim_alloc();
+    if (!s) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        return NULL;
+    }
+    if (st_sim_configure_(s, scene, seed, err)) goto fail;
+    set_phase(s, 0);
+    gsl_rng_set(s->rng, (unsigned long)s->seed);
+    if (st_cells_init(s, json_object_get(s->scene, "cells"), err)) goto fail;
+    if (st_stats_init(s)) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        goto fail;
+    }
+    st_rhs(s, s->pos, s->vel);
+    s->nevals = 0;
+    if (st_stats_sample(s)) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        goto fail;
+    }
+    return s;
+fail:
+    st_sim_free(s);
+    return NULL;
+}
+
+/* ----- events ------------------------------------------------------------------ */
+
+static void slough(st_sim *s) {
+    double h = s->P->slough_height;
+    for (int i = 0; i < s->n;) {
+        if (s->pos[3 * i + 2] > h) {
+            st_cells_remove(s, i);
+            s->deaths_interval++;
+            s->deaths_total++;
+        } else {
+            i++;
+        }
+    }
+}
+
+static st_status divide(st_sim *s, st_error *err) {
+    const st_params *p = s->P;
+    int n0 = s->n, ready = 0;
+    for (int i = 0; i < n0; i++)
+        if (s->type[i] == 0 && s->age[i] >= st_cycle_length(p, s->g1[i])) ready++;
+    if (!ready) return ST_OK;
+    if ((long)n0 + ready > p->max_cells)
+        return st_error_set(err, ST_ERR_MAX_CELLS, "limits.max_cells",
+                            "at t = %.6g h (step %ld), %d divisions would take %d cells past limits.max_cells = %d",
+                            s->t, s->steps, ready, n0, p->max_cells);
+    if (n0 + ready > s->cap) {
+        int cap = s->cap;
+        while (cap < n0 + ready) cap *= 2;
+        if (st_cells_reserve(s, cap)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
+    }
+    double ld = p->spring_length;
+    for (int i = 0; i < n0; i++) {
+        if (s->type[i] != 0 || s->age[i] < st_cycle_length(p, s->g1[i])) continue;
+        if (s->sib[i] >= 0) { /* an unfinished pair (only with M longer than a cycle) */
+            s->sib[s->sib[i]] = -1;
+            s->sib[i] = -1;
+        }
+        int j = s->n++;
+        const double *r = s->pos + 3 * i;
+        double *q = s->pos + 3 * j;
+        q[0] = r[0];
+        q[1] = r[1];
+        q[2] = (r[2] < 0 ? 0.0 : r[2]) + ld;
+        memset(s->vel + 3 * j, 0, 3 * sizeof(double));
+        s->type[j] = 1;
+        s->age[j] = 0;
+        s->g1[j] = 0;
+        s->attached[j] = 0;
+        s->anchor[2 * j] = q[0];
+        s->anchor[2 * j + 1] = q[1];
+        s->id[j] = s->next_id++;
+        s->sib[i] = j;
+        s->sib[j] = i;
+        s->age[i] = 0;
+        s->g1[i] = p->g1_base + p->g1_spread * gsl_rng_uniform(s->rng);
+        s->births_total++;
+    }
+    return ST_OK;
+}
+
+static st_status release_pairs(st_sim *s, double dt) {
+    double m = s->P->m;
+    for (int i = 0; i < s->n; i++) {
+        int j = s->sib[i];
+        if (j < 0 || s->type[i] != 1) continue;
+        if (s->age[i] + dt >= m - T_EPS) {
+            s->sib[i] = -1;
+            s->sib[j] = -1;
+            if (st_stats_record_height(s, s->pos[3 * i + 2])) return ST_ERR_NOMEM;
+        }
+    }
+    return ST_OK;
+}
+
+static void detach(st_sim *s) {
+    const st_params *p = s->P;
+    double lim = p->detach;
+    for (int i = 0; i < s->n; i++) {
+        if (!s->attached[i]) continue;
+        const double *r = s->pos + 3 * i;
+        double da;
+        if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
+            double vx = s->anchor[2 * i] - r[0], vy = s->anchor[2 * i + 1] - r[1];
+            if (vx > 0.5 * p->width) vx -= p->width;
+            else if (vx < -0.5 * p->width) vx += p->width;
+            if (vy > 0.5 * p->depth) vy -= p->depth;
+            else if (vy < -0.5 * p->depth) vy += p->depth;
+            da = sqrt(vx * vx + vy * vy + r[2] * r[2]);
+        } else {
+            da = r[2];
+        }
+        if (da >= lim) s->attached[i] = 0;
+    }
+}
+
+static void project_membrane(st_sim *s) {
+    double jig = s->P->jiggle;
+    for (int i = 0; i < s->n; i++) {
+        double *r = s->pos + 3 * i;
+        if (r[2] < 0) {
+            r[2] = jig * gsl_rng_uniform(s->rng);
+            s->attached[i] = 1;
+            s->anchor[2 * i] = r[0];
+            s->anchor[2 * i + 1] = r[1];
+        } else if (r[2] == 0) {
+            s->attached[i] = 1;
+            s->anchor[2 * i] = r[0];
+            s->anchor[2 * i + 1] = r[1];
+        }
+    }
+}
+
+/* The guard: every proposed position finite, no displacement over the limit. */
+static st_status guard(st_sim *s, double dt, st_error *err) {
+    double lim2 = s->P->movement_threshold * s->P->movement_threshold, worst = 0;
+    int wi = -1;
+    for (int i = 0; i < s->n; i++) {
+        const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
+        double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
+        double d2 = dx * dx + dy * dy + dz * dz;
+        if (!(d2 <= lim2) || !isfinite(b[0]) || !isfinite(b[1]) || !isfinite(b[2])) {
+            if (!isfinite(d2) || !isfinite(b[0] + b[1] + b[2])) {
+                wi = i;
+                worst = INFINITY;
+                break;
+            }
+            if (d2 > worst) {
+                worst = d2;
+                wi = i;
+            }
+        }
+    }
+    if (wi < 0) return ST_OK;
+    double lam = st_lambda_max(s, s->pos);
+    double disp = sqrt(worst);
+    double sug = isfinite(disp) && disp > 0 ? dt * 0.5 * s->P->movement_threshold / disp : dt / 10;
+    if (lam > 0 && 1.0 / lam < sug) sug = 1.0 / lam;
+    if (isfinite(disp))
+        return st_error_set(err, ST_ERR_UNSTABLE, "integrator.dt",
+                            "unstable at t = %.6g h (step %ld): cell %lld would move %.4g CD in one step "
+                            "(limits.movement_threshold = %g); dt*lambda_max = %.3g; try integrator.dt <= %.3g "
+                            "or an adaptive or implicit integrator",
+                            s->t, s->steps, s->id[wi], disp, s->P->movement_threshold, dt * lam, sug);
+    return st_error_set(err, ST_ERR_UNSTABLE, "integrator.dt",
+                        "unstable at t = %.6g h (step %ld): cell %lld got a non-finite position; "
+                        "dt*lambda_max = %.3g; try integrator.dt <= %.3g",
+                        s->t, s->steps, s->id[wi], dt * lam, sug);
+}
+
+static int phase_end_reached(const st_sim *s) { return s->t >= s->phases[s->phase].t_end - T_EPS; }
+
+st_status st_sim_step_one(st_sim *s, st_error *err) {
+    const st_params *p = s->P;
+    double dt = p->dt;
+    st_status rc;
+    if (st_sim_finished(s)) return ST_OK;
+    if (p->has_slough) slough(s);
+    if (p->has_cycle && (rc = divide(s, err))) return rc;
+    if (release_pairs(s, dt)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    if (p->has_membrane) detach(s);
+
+    rc = st_integrators[p->integrator]->step(s, dt, err);
+    if (rc) return rc;
+    if ((rc = guard(s, dt, err))) return rc;
+
+    /* Commit: the old positions stay in pnew for the pin. */
+    double *old = s->pos;
+    s->pos = s->pnew;
+    s->pnew = old;
+    st_sim_wrap(s, s->pos);
+    if (p->has_membrane) project_membrane(s);
+    if (p->pin_prolif)
+        for (int i = 0; i < s->n; i++)
+            if (s->type[i] == 0) s->pos[3 * i + 2] = old[3 * i + 2];
+
+    for (int i = 0; i < s->n; i++) s->age[i] += dt;
+    s->steps++;
+    s->t += dt;
+    if (s->t >= s->next_sample - T_EPS && st_stats_sample(s))
+        return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    if (phase_end_reached(s) && s->phase + 1 < s->nphases) set_phase(s, s->phase + 1);
+    return ST_OK;
+}
+
+st_status st_sim_step(st_sim *s, long nsteps, long *done, st_error *err) {
+    long k = 0;
+    st_status rc = ST_OK;
+    for (; k < nsteps && !st_sim_finished(s); k++)
+        if ((rc = st_sim_step_one(s, err))) break;
+    if (done) *done = k;
+    return rc;
+}
+
+st_status st_sim_run_until(st_sim *s, double t_end, st_error *err) {
+    while (s->t < t_end - T_EPS && !st_sim_finished(s)) {
+        st_status rc = st_sim_step_one(s, err);
+        if (rc) return rc;
+    }
+    return ST_OK;
+}
+
+st_status st_sim_set(st_sim *s, json_t *overrides, st_error *err) {
+    if (!json_is_object(overrides)) return st_error_set(err, ST_ERR_INVALID, "set", "'set' must be an object of {\"path\": value}");
+    json_t *sc = json_deep_copy(s->scene);
+    const char *k;
+    json_t *v;
+    json_object_foreach(overrides, k, v) {
+        if (!strcmp(k, "cells") || !strncmp(k, "cells.", 6) || !strcmp(k, "seed")) {
+            json_decref(sc);
+            return st_error_set(err, ST_ERR_INVALID, k, "'%s' cannot change in a live simulation", k);
+        }
+        if (st_scene_set(sc, k, v, err)) {
+            json_decref(sc);
+            return err ? err->code : ST_ERR_INVALID;
+        }
+    }
+    st_phase *ph = NULL;
+    int n = 0;
+    st_status rc = st_phases_build(sc, &ph, &n, err);
+    if (rc) {
+        json_decref(sc);
+        return rc;
+    }
+    if (ph[0].p.width != s->phases[0].p.width || ph[0].p.depth != s->phases[0].p.depth) {
+        free(ph);
+        json_decref(sc);
+        return st_error_set(err, ST_ERR_INVALID, "domain", "the domain cannot change in a live simulation");
+    }
+    int phase = s->phase;
+    /* Re-locate the phase by time: phases ended before t stay ended. */
+    while (phase >= n) phase--;
+    json_decref(s->scene);
+    free(s->phases);
+    s->scene = sc;
+    s->phases = ph;
+    s->nphases = n;
+    set_phase(s, phase);
+    return ST_OK;
+}
+
+/* ----- accessors ------------------------------------------------------------- */
+
+double st_sim_time(const st_sim *s) { return s->t; }
+long st_sim_steps(const st_sim *s) { return s->steps; }
+int st_sim_ncells(const st_sim *s) { return s->n; }
+double st_sim_dt(const st_sim *s) { return s->P->dt; }
+double st_sim_end_time(const st_sim *s) { return s->phases[s->nphases - 1].t_end; }
+int st_sim_finished(const st_sim *s) { return s->t >= st_sim_end_time(s) - T_EPS; }
+int st_sim_phase(const st_sim *s) { return s->phase; }
+const char *st_sim_phase_name(const st_sim *s) { return s->phases[s->phase].name; }
+long long st_sim_seed(const st_sim *s) { return s->seed; }
+long st_sim_npairs(const st_sim *s) { return s->npairs; }
+
+size_t st_sim_memory(const st_sim *s) {
+    size_t per = 3 * 8 * 3 + 3 * 8 * ST_WORK_VECTORS + 8 * 2 + 8 * 2 + 2 + 4 + 8 + 4 + 4;
+    return sizeof *s + (size_t)s->cap * per + (size_t)s->bins_cap * 4 + (size_t)s->samples_cap * sizeof(st_sample) +
+           (size_t)s->heights_cap * 16 + (size_t)s->nphases * sizeof(st_phase);
+}
+
+json_t *st_sim_scene_json(const st_sim *s) { return json_deep_copy(s->scene); }
+
+json_t *st_sim_components_json(const st_sim *s) {
+    json_t *a = json_array();
+    int rep = 0, adh = 0, mad = 0, rot = 0, mem = 0, slo = 0, cyc = 0, pin = 0;
+    for (int k = 0; k < s->nphases; k++) {
+        const st_params *p = &s->phases[k].p;
+        rep |= p->has_repulsion;
+        adh |= p->has_adhesion;
+        mad |= p->has_membrane_adhesion;
+        rot |= p->has_rotational;
+        mem |= p->has_membrane;
+        slo |= p->has_slough;
+        cyc |= p->has_cycle;
+        pin |= p->pin_prolif;
+    }
+    if (rep) json_array_append_new(a, json_string("repulsion"));
+    if (adh) json_array_append_new(a, json_string("adhesion"));
+    if (mad) json_array_append_new(a, json_string("membrane_adhesion"));
+    if (rot) json_array_append_new(a, json_string("rotational"));
+    if (mem) json_array_append_new(a, json_string("membrane"));
+    if (slo) json_array_append_new(a, json_string("slough"));
+    if (cyc) json_array_append_new(a, json_string("cycle"));
+    if (cyc) json_array_append_new(a, json_string("division"));
+    if (pin) json_array_append_new(a, json_string("pin_prolif"));
+    json_array_append_new(a, json_pack("s+", "integrator:", st_integrators[s->P->integrator]->name));
+    return a;
+}

@@ -1,0 +1,279 @@
+/* snapshot.c -- the cell dump, and snapshots that continue bit-identically.
+ *
+ * Doubles are written by jansson with 17 significant digits and read back by
+ * strtod, so every value round-trips exactly. The snapshot keeps the cells in
+ * array order (force sums depend on it), the RNG state, counters and all
+ * accumulated statistics. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+#define SNAP_FORMAT "stratum-snapshot"
+#define SNAP_VERSION 1
+
+static json_t *jreal(double x) { return isfinite(x) ? json_real(x) : json_null(); }
+static double jget(json_t *v) { return json_is_number(v) ? json_number_value(v) : NAN; }
+
+json_t *st_sim_cells_json(const st_sim *s) {
+    json_t *cells = json_array();
+    for (int i = 0; i < s->n; i++) {
+        const double *r = s->pos + 3 * i;
+        json_t *c = json_pack("{s:I, s:s, s:o, s:o, s:o, s:o, s:b}", "id", (json_int_t)s->id[i], "type",
+                              s->type[i] ? "diff" : "prolif", "x", jreal(r[0]), "y", jreal(r[1]), "z", jreal(r[2]),
+                              "age", jreal(s->age[i]), "attached", s->attached[i]);
+        if (s->type[i] == 0) json_object_set_new(c, "g1", jreal(s->g1[i]));
+        if (s->sib[i] >= 0) json_object_set_new(c, "sibling", json_integer(s->id[s->sib[i]]));
+        json_array_append_new(cells, c);
+    }
+    return json_pack("{s:o, s:o}", "t", jreal(s->t), "cells", cells);
+}
+
+static json_t *darray(const double *a, int n, int stride) {
+    json_t *j = json_array();
+    for (int i = 0; i < n; i++) json_array_append_new(j, jreal(a[(size_t)i * stride]));
+    return j;
+}
+
+static const char HEX[] = "0123456789abcdef";
+
+json_t *st_sim_snapshot(const st_sim *s) {
+    int n = s->n;
+    json_t *c = json_object();
+    json_t *id = json_array(), *type = json_array(), *att = json_array(), *sib = json_array();
+    for (int i = 0; i < n; i++) {
+        json_array_append_new(id, json_integer(s->id[i]));
+        json_array_append_new(type, json_integer(s->type[i]));
+        json_array_append_new(att, json_integer(s->attached[i]));
+        json_array_append_new(sib, json_integer(s->sib[i]));
+    }
+    json_object_set_new(c, "id", id);
+    json_object_set_new(c, "type", type);
+    json_object_set_new(c, "x", darray(s->pos, n, 3));
+    json_object_set_new(c, "y", darray(s->pos + 1, n, 3));
+    json_object_set_new(c, "z", darray(s->pos + 2, n, 3));
+    json_object_set_new(c, "vx", darray(s->vel, n, 3));
+    json_object_set_new(c, "vy", darray(s->vel + 1, n, 3));
+    json_object_set_new(c, "vz", darray(s->vel + 2, n, 3));
+    json_object_set_new(c, "age", darray(s->age, n, 1));
+    json_object_set_new(c, "g1", darray(s->g1, n, 1));
+    json_object_set_new(c, "attached", att);
+    json_object_set_new(c, "anchor_x", darray(s->anchor, n, 2));
+    json_object_set_new(c, "anchor_y", darray(s->anchor + 1, n, 2));
+    json_object_set_new(c, "sibling_index", sib);
+
+    size_t rs = gsl_rng_size(s->rng);
+    const unsigned char *st = gsl_rng_state(s->rng);
+    char *hex = malloc(2 * rs + 1);
+    if (!hex) {
+        json_decref(c);
+        return NULL;
+    }
+    for (size_t k = 0; k < rs; k++) {
+        hex[2 * k] = HEX[st[k] >> 4];
+        hex[2 * k + 1] = HEX[st[k] & 15];
+    }
+    hex[2 * rs] = 0;
+
+    json_t *samples = json_array();
+    for (int i = 0; i < s->nsamples; i++) json_array_append_new(samples, darray(&s->samples[i].t, ST_NSAMPLE_FIELDS - 1, 1));
+    json_t *hist = json_array();
+    for (size_t b = 0; b < s->height_hist->n; b++) json_array_append_new(hist, json_real(s->height_hist->bin[b]));
+    json_t *stats = json_pack("{s:o, s:o, s:o, s:o, s:f, s:f, s:f}", "samples", samples, "height_t",
+                              darray(s->height_t, s->nheights, 1), "height_z", darray(s->height_z, s->nheights, 1),
+                              "height_hist", hist, "height_under", s->height_under, "height_over", s->height_over,
+                              "next_sample", s->next_sample);
+    json_t *counters = json_pack("{s:I, s:I, s:I, s:I, s:I, s:I, s:I, s:I, s:I}", "npairs", (json_int_t)s->npairs,
+                                 "nevals", (json_int_t)s->nevals, "clamps", (json_int_t)s->clamps, "zero_dist",
+                                 (json_int_t)s->zero_dist, "rejected", (json_int_t)s->rejected, "accepted",
+                                 (json_int_t)s->accepted, "deaths_total", (json_int_t)s->deaths_total,
+                                 "deaths_interval", (json_int_t)s->deaths_interval, "births_total",
+                                 (json_int_t)s->births_total);
+    json_t *snap = json_pack("{s:s, s:i, s:s, s:O, s:I, s:f, s:I, s:i, s:I, s:f, s:{s:s, s:s}, s:o, s:o, s:o}",
+                             "format", SNAP_FORMAT, "version", SNAP_VERSION, "stratum", ST_VERSION, "scene",
+                             s->scene, "seed", (json_int_t)s->seed, "t", s->t, "steps", (json_int_t)s->steps,
+                             "phase", s->phase, "next_id", (json_int_t)s->next_id, "integ_h", s->integ_h, "rng",
+                             "type", gsl_rng_name(s->rng), "state", hex, "counters", counters, "stats", stats,
+                             "cells", c);
+    free(hex);
+    return snap;
+}
+
+/* ----- restore ------------------------------------------------------------- */
+
+static st_status bad(st_error *err, const char *field, const char *what) {
+    return st_error_set(err, ST_ERR_INVALID, field, "snapshot: '%s' %s", field, what);
+}
+
+static st_status read_darray(json_t *o, const char *key, double *dst, int n, int stride, int finite, st_error *err) {
+    json_t *a = json_object_get(o, key);
+    char f[64];
+    snprintf(f, sizeof f, "cells.%s", key);
+    if (!json_is_array(a) || (int)json_array_size(a) != n) return bad(err, f, "must be an array with one value per cell");
+    for (int i = 0; i < n; i++) {
+        double x = jget(json_array_get(a, (size_t)i));
+        if (finite && !isfinite(x)) return bad(err, f, "holds a value that is not a finite number");
+        dst[(size_t)i * stride] = isfinite(x) ? x : 0;
+    }
+    return ST_OK;
+}
+
+st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
+    if (!json_is_object(snap)) {
+        st_error_set(err, ST_ERR_INVALID, "snapshot", "the snapshot must be a JSON object");
+        return NULL;
+    }
+    json_t *fmt = json_object_get(snap, "format");
+    if (!json_is_string(fmt) || strcmp(json_string_value(fmt), SNAP_FORMAT)) {
+        st_error_set(err, ST_ERR_INVALID, "snapshot.format", "not a Stratum snapshot (format must be \"%s\")", SNAP_FORMAT);
+        return NULL;
+    }
+    if (json_integer_value(json_object_get(snap, "version")) != SNAP_VERSION) {
+        st_error_set(err, ST_ERR_INVALID, "snapshot.version", "unsupported snapshot version (this build reads %d)", SNAP_VERSION);
+        return NULL;
+    }
+    json_t *scene = json_object_get(snap, "scene");
+    st_sim *s = calloc(1, sizeof *s);
+    if (!s) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        return NULL;
+    }
+    s->rng = gsl_rng_alloc(gsl_rng_mt19937);
+    json_t *cells = json_object_get(snap, "cells");
+    json_t *ids = json_object_get(cells, "id");
+    int n = json_is_array(ids) ? (int)json_array_size(ids) : -1;
+    if (!s->rng) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        goto fail;
+    }
+    {
+        st_error e = {0};
+        if (st_sim_configure_(s, scene, -1, &e)) {
+            char f[200];
+            snprintf(f, sizeof f, "snapshot.scene%s%s", e.field[0] ? "." : "", e.field);
+            st_error_set(err, e.code, f, "snapshot scene: %s", e.message);
+            goto fail;
+        }
+    }
+    int phase = (int)json_integer_value(json_object_get(snap, "phase"));
+    if (phase < 0 || phase >= s->nphases) {
+        bad(err, "phase", "is out of range");
+        goto fail;
+    }
+    s->phase = phase;
+    s->P = &s->phases[phase].p;
+    s->rc = s->P->has_adhesion ? 2.0 : 1.0;
+    if (n < 0) {
+        bad(err, "cells.id", "must be an array");
+        goto fail;
+    }
+    if (st_cells_reserve(s, n + 64) || st_stats_init(s)) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        goto fail;
+    }
+    s->n = n;
+    if (read_darray(cells, "x", s->pos, n, 3, 1, err) || read_darray(cells, "y", s->pos + 1, n, 3, 1, err) ||
+        read_darray(cells, "z", s->pos + 2, n, 3, 1, err) || read_darray(cells, "vx", s->vel, n, 3, 0, err) ||
+        read_darray(cells, "vy", s->vel + 1, n, 3, 0, err) || read_darray(cells, "vz", s->vel + 2, n, 3, 0, err) ||
+        read_darray(cells, "age", s->age, n, 1, 1, err) || read_darray(cells, "g1", s->g1, n, 1, 1, err) ||
+        read_darray(cells, "anchor_x", s->anchor, n, 2, 1, err) || read_darray(cells, "anchor_y", s->anchor + 1, n, 2, 1, err))
+        goto fail;
+    json_t *type = json_object_get(cells, "type"), *att = json_object_get(cells, "attached"),
+           *sib = json_object_get(cells, "sibling_index");
+    if (json_array_size(type) != (size_t)n || json_array_size(att) != (size_t)n || json_array_size(sib) != (size_t)n) {
+        bad(err, "cells", "has columns of different lengths");
+        goto fail;
+    }
+    for (int i = 0; i < n; i++) {
+        s->id[i] = json_integer_value(json_array_get(ids, (size_t)i));
+        s->type[i] = json_integer_value(json_array_get(type, (size_t)i)) ? 1 : 0;
+        s->attached[i] = json_integer_value(json_array_get(att, (size_t)i)) ? 1 : 0;
+        json_int_t j = json_integer_value(json_array_get(sib, (size_t)i));
+        s->sib[i] = (j >= 0 && j < n && j != i) ? (int)j : -1;
+    }
+    for (int i = 0; i < n; i++)
+        if (s->sib[i] >= 0 && s->sib[s->sib[i]] != i) {
+            bad(err, "cells.sibling_index", "links are not mutual");
+            goto fail;
+        }
+    s->t = jget(json_object_get(snap, "t"));
+    s->steps = (long)json_integer_value(json_object_get(snap, "steps"));
+    s->next_id = json_integer_value(json_object_get(snap, "next_id"));
+    s->integ_h = jget(json_object_get(snap, "integ_h"));
+    if (!isfinite(s->t) || s->t < 0) {
+        bad(err, "t", "must be a non-negative number");
+        goto fail;
+    }
+    if (!isfinite(s->integ_h)) s->integ_h = 0;
+    json_t *rng = json_object_get(snap, "rng");
+    const char *hex = json_string_value(json_object_get(rng, "state"));
+    size_t rs = gsl_rng_size(s->rng);
+    if (!hex || strlen(hex) != 2 * rs) {
+        bad(err, "rng.state", "is missing or has the wrong length");
+        goto fail;
+    }
+    unsigned char *st = gsl_rng_state(s->rng);
+    for (size_t k = 0; k < rs; k++) {
+        const char *a = strchr(HEX, hex[2 * k]), *b = strchr(HEX, hex[2 * k + 1]);
+        if (!a || !b || !hex[2 * k] || !hex[2 * k + 1]) {
+            bad(err, "rng.state", "is not lower-case hex");
+            goto fail;
+        }
+        st[k] = (unsigned char)(((a - HEX) << 4) | (b - HEX));
+    }
+    json_t *cn = json_object_get(snap, "counters");
+    s->npairs = (long)json_integer_value(json_object_get(cn, "npairs"));
+    s->nevals = (long)json_integer_value(json_object_get(cn, "nevals"));
+    s->clamps = (long)json_integer_value(json_object_get(cn, "clamps"));
+    s->zero_dist = (long)json_integer_value(json_object_get(cn, "zero_dist"));
+    s->rejected = (long)json_integer_value(json_object_get(cn, "rejected"));
+    s->accepted = (long)json_integer_value(json_object_get(cn, "accepted"));
+    s->deaths_total = (long)json_integer_value(json_object_get(cn, "deaths_total"));
+    s->deaths_interval = (long)json_integer_value(json_object_get(cn, "deaths_interval"));
+    s->births_total = (long)json_integer_value(json_object_get(cn, "births_total"));
+    json_t *stats = json_object_get(snap, "stats");
+    json_t *samples = json_object_get(stats, "samples");
+    size_t ns = json_array_size(samples);
+    s->samples = calloc(ns + 256, sizeof *s->samples);
+    if (!s->samples) {
+        st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+        goto fail;
+    }
+    s->samples_cap = (int)ns + 256;
+    for (size_t i = 0; i < ns; i++) {
+        json_t *row = json_array_get(samples, i);
+        double *v = &s->samples[i].t;
+        for (int k = 0; k < ST_NSAMPLE_FIELDS - 1; k++) v[k] = jget(json_array_get(row, (size_t)k));
+    }
+    s->nsamples = (int)ns;
+    json_t *ht = json_object_get(stats, "height_t"), *hz = json_object_get(stats, "height_z");
+    for (size_t i = 0; i < json_array_size(hz); i++) {
+        if (s->nheights == s->heights_cap) {
+            int cap = s->heights_cap ? 2 * s->heights_cap : 256;
+            s->height_t = realloc(s->height_t, sizeof(double) * (size_t)cap);
+            s->height_z = realloc(s->height_z, sizeof(double) * (size_t)cap);
+            if (!s->height_t || !s->height_z) {
+                st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+                goto fail;
+            }
+            s->heights_cap = cap;
+        }
+        s->height_t[s->nheights] = jget(json_array_get(ht, i));
+        s->height_z[s->nheights] = jget(json_array_get(hz, i));
+        s->nheights++;
+    }
+    json_t *hist = json_object_get(stats, "height_hist");
+    for (size_t b = 0; b < s->height_hist->n && b < json_array_size(hist); b++)
+        s->height_hist->bin[b] = jget(json_array_get(hist, b));
+    s->height_under = jget(json_object_get(stats, "height_under"));
+    s->height_over = jget(json_object_get(stats, "height_over"));
+    s->next_sample = jget(json_object_get(stats, "next_sample"));
+    if (!isfinite(s->next_sample)) s->next_sample = s->t;
+    if (overrides && st_sim_set(s, overrides, err)) goto fail;
+    return s;
+fail:
+    st_sim_free(s);
+    return NULL;
+}

@@ -1,0 +1,169 @@
+/* stats.c -- the statistics of MODEL.md, sampled every stats.interval. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+const char *const st_sample_names[ST_NSAMPLE_FIELDS] = {
+    "t", "cells", "prolif", "diff", "attached", "attached_prolif", "deaths", "death_rate", "vx", "vy",
+    "vz", "speed", "basal_density", "stability_margin", "pairs", "clamps", "zero_dist", "rejected", NULL};
+
+/* The number of named fields (the last slot is a sentinel). */
+#define NFIELDS (ST_NSAMPLE_FIELDS - 1)
+
+st_status st_stats_init(st_sim *s) {
+    s->height_hist = gsl_histogram_alloc(40);
+    if (!s->height_hist) return ST_ERR_NOMEM;
+    gsl_histogram_set_ranges_uniform(s->height_hist, 0.0, 2.0);
+    s->next_sample = 0;
+    return ST_OK;
+}
+
+void st_stats_free(st_sim *s) {
+    free(s->samples);
+    free(s->height_t);
+    free(s->height_z);
+    if (s->height_hist) gsl_histogram_free(s->height_hist);
+}
+
+void st_stats_compute(st_sim *s, st_sample *o) {
+    memset(o, 0, sizeof *o);
+    o->t = s->t;
+    o->cells = s->n;
+    double vx = 0, vy = 0, vz = 0, sp = 0;
+    for (int i = 0; i < s->n; i++) {
+        if (s->type[i] == 0) o->prolif++;
+        if (s->attached[i]) {
+            o->attached++;
+            if (s->type[i] == 0) o->attached_prolif++;
+        }
+        const double *v = s->vel + 3 * i;
+        vx += v[0];
+        vy += v[1];
+        vz += v[2];
+        sp += sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    }
+    o->diff = o->cells - o->prolif;
+    if (s->n) {
+        o->vx = vx / s->n;
+        o->vy = vy / s->n;
+        o->vz = vz / s->n;
+        o->speed = sp / s->n;
+    }
+    o->deaths = (double)s->deaths_interval;
+    double prev = s->nsamples ? s->samples[s->nsamples - 1].t : 0;
+    double span = s->t - prev;
+    o->death_rate = (s->n && span > 0) ? o->deaths / s->n / span : 0;
+    o->basal_density = o->attached_prolif * 100.0 / (s->P->width * s->P->depth);
+    o->stability_margin = s->nsamples ? s->samples[s->nsamples - 1].stability_margin : 0;
+    o->pairs = (double)s->npairs;
+    o->clamps = (double)s->clamps;
+    o->zero_dist = (double)s->zero_dist;
+    o->rejected = (double)s->rejected;
+}
+
+st_status st_stats_sample(st_sim *s) {
+    if (s->nsamples == s->samples_cap) {
+        int cap = s->samples_cap ? 2 * s->samples_cap : 256;
+        st_sample *q = realloc(s->samples, sizeof *q * (size_t)cap);
+        if (!q) return ST_ERR_NOMEM;
+        s->samples = q;
+        s->samples_cap = cap;
+    }
+    st_sample o;
+    st_stats_compute(s, &o);
+    o.stability_margin = s->P->dt * st_lambda_max(s, s->pos);
+    s->samples[s->nsamples++] = o;
+    s->deaths_interval = 0;
+    /* Next multiple of the interval after t. */
+    double iv = s->P->stats_interval;
+    s->next_sample = (floor(s->t / iv + 1e-9) + 1) * iv;
+    return ST_OK;
+}
+
+st_status st_stats_record_height(st_sim *s, double z) {
+    if (s->nheights == s->heights_cap) {
+        int cap = s->heights_cap ? 2 * s->heights_cap : 256;
+        double *a = realloc(s->height_t, sizeof(double) * (size_t)cap);
+        if (!a) return ST_ERR_NOMEM;
+        s->height_t = a;
+        double *b = realloc(s->height_z, sizeof(double) * (size_t)cap);
+        if (!b) return ST_ERR_NOMEM;
+        s->height_z = b;
+        s->heights_cap = cap;
+    }
+    s->height_t[s->nheights] = s->t;
+    s->height_z[s->nheights] = z;
+    s->nheights++;
+    if (z < 0) s->height_under++;
+    else if (z >= 2.0) s->height_over++;
+    else gsl_histogram_increment(s->height_hist, z);
+    return ST_OK;
+}
+
+static json_t *sample_json(const st_sample *o) {
+    json_t *j = json_object();
+    const double *v = &o->t;
+    for (int k = 0; k < NFIELDS; k++) {
+        double x = v[k];
+        /* Counts as integers, the rest as reals. */
+        if (k >= 1 && k <= 6) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
+        else if (k == 14 || k == 15 || k == 16 || k == 17) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
+        else json_object_set_new(j, st_sample_names[k], json_real(x));
+    }
+    return j;
+}
+
+json_t *st_sim_stats_latest(const st_sim *s) {
+    st_sample o;
+    st_stats_compute((st_sim *)s, &o);
+    json_t *j = sample_json(&o);
+    json_object_set_new(j, "steps", json_integer(s->steps));
+    json_object_set_new(j, "phase", json_string(s->phases[s->phase].name));
+    json_object_set_new(j, "deaths_total", json_integer(s->deaths_total));
+    json_object_set_new(j, "births_total", json_integer(s->births_total));
+    json_object_set_new(j, "force_evaluations", json_integer(s->nevals));
+    json_object_set_new(j, "accepted", json_integer(s->accepted));
+    json_object_set_new(j, "daughters_m_end", json_integer(s->nheights));
+    return j;
+}
+
+json_t *st_sim_stats_json(const st_sim *s, double since) {
+    json_t *series = json_object();
+    json_t *cols[NFIELDS];
+    for (int k = 0; k < NFIELDS; k++) {
+        cols[k] = json_array();
+        json_object_set_new(series, st_sample_names[k], cols[k]);
+    }
+    for (int i = 0; i < s->nsamples; i++) {
+        const st_sample *o = &s->samples[i];
+        if (!(o->t > since)) continue;
+        json_t *row = sample_json(o);
+        for (int k = 0; k < NFIELDS; k++) json_array_append(cols[k], json_object_get(row, st_sample_names[k]));
+        json_decref(row);
+    }
+    json_t *h = json_object();
+    json_t *edges = json_array(), *counts = json_array(), *list = json_array(), *lt = json_array();
+    const gsl_histogram *g = s->height_hist;
+    for (size_t b = 0; b <= g->n; b++) json_array_append_new(edges, json_real(g->range[b]));
+    for (size_t b = 0; b < g->n; b++) json_array_append_new(counts, json_integer((json_int_t)g->bin[b]));
+    for (int i = 0; i < s->nheights; i++)
+        if (s->height_t[i] > since) {
+            json_array_append_new(list, json_real(s->height_z[i]));
+            json_array_append_new(lt, json_real(s->height_t[i]));
+        }
+    json_object_set_new(h, "bin_width", json_real(0.05));
+    json_object_set_new(h, "edges", edges);
+    json_object_set_new(h, "counts", counts);
+    json_object_set_new(h, "under", json_integer((json_int_t)s->height_under));
+    json_object_set_new(h, "over", json_integer((json_int_t)s->height_over));
+    json_object_set_new(h, "total", json_integer(s->nheights));
+    json_object_set_new(h, "recent", list);
+    json_object_set_new(h, "recent_t", lt);
+    json_t *out = json_object();
+    json_object_set_new(out, "latest", st_sim_stats_latest(s));
+    json_object_set_new(out, "series", series);
+    json_object_set_new(out, "height_at_m_end", h);
+    return out;
+}

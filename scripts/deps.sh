@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Install the Debian packages Stratum needs, if any is missing.
+#   scripts/deps.sh build   -- compiler and libraries (make)
+#   scripts/deps.sh test    -- build + what the tests drive (make test)
+# As root it runs apt-get itself; otherwise it prints the exact line to run.
+set -eu
+want="gcc make pkg-config libgsl-dev libjansson-dev libmicrohttpd-dev"
+if [ "${1:-build}" = test ]; then
+  want="$want python3 curl nodejs npm chromium wrk"
+fi
+missing=""
+for p in $want; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+[ -z "$missing" ] && exit 0
+if [ "$(id -u)" = 0 ]; then
+  echo "deps: installing$missing" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq >/dev/null 2>&1 || apt-get update
+  apt-get install -y -qq --no-install-recommends $missing >/dev/null || apt-get install -y --no-install-recommends $missing
+else
+  echo "deps: missing Debian packages. Run:" >&2
+  echo "  sudo apt-get install -y$missing" >&2
+  exit 1
+fi
