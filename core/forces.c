@@ -338,3 +338,69 @@ double st_lambda_max(st_sim *s, const double *pos) {
         if (2.0 * lam[i] > mx) mx = 2.0 * lam[i];
     return mx;
 }
+
+/* ----- pair access for Jacobians and tests ---------------------------------- */
+
+void st_pair_law(const st_params *p, double d, double l, double *g, double *dg) {
+    double sep = d - l;
+    *g = 0;
+    *dg = 0;
+    if (sep < 0) {
+        if (!p->has_repulsion) return;
+        double arg = 1.0 + sep;
+        if (arg < p->log_floor) {
+            *g = p->k * log(p->log_floor);
+            return; /* clamped: flat */
+        }
+        *g = p->k * log(arg);
+        *dg = p->k / arg;
+    } else if (sep <= 1.0 && d * d < 4.0) {
+        if (!p->has_adhesion) return;
+        int paper = p->adhesion_form == ST_ADHESION_PAPER;
+        double b = paper ? sep : 2.0 * sep / l;
+        *g = -p->alpha * st_adhesion_f(b, p->gamma);
+        *dg = -p->alpha * adhesion_df(b, p->gamma) * (paper ? 1.0 : 2.0 / l);
+    }
+}
+
+double st_pair_rest_length(const st_sim *s, int i, int j) {
+    if (s->sib[i] != j) return 1.0;
+    const st_params *p = s->P;
+    return p->spring_length + (1.0 - p->spring_length) * s->age[i] / p->m;
+}
+
+long st_pairs_foreach(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
+    if (bins_build(s, pos)) return -1;
+    const st_params *p = s->P;
+    double w = p->width, dp = p->depth, rc2 = s->rc * s->rc;
+    long count = 0;
+    int nb[27];
+    for (int bz = 0; bz < s->nbz; bz++)
+        for (int by = 0; by < s->nby; by++)
+            for (int bx = 0; bx < s->nbx; bx++) {
+                int b = (bz * s->nby + by) * s->nbx + bx;
+                int b0 = s->bin_start[b], b1 = s->bin_start[b + 1];
+                if (b0 == b1) continue;
+                int m = neighbour_bins(s, bx, by, bz, nb);
+                for (int ii = b0; ii < b1; ii++) {
+                    int i = s->bin_cells[ii];
+                    for (int k = -1; k < m; k++) {
+                        int e0 = k < 0 ? ii + 1 : s->bin_start[nb[k]], e1 = k < 0 ? b1 : s->bin_start[nb[k] + 1];
+                        for (int jj = e0; jj < e1; jj++) {
+                            int j = s->bin_cells[jj];
+                            double d[3] = {pos[3 * j] - pos[3 * i], pos[3 * j + 1] - pos[3 * i + 1],
+                                           pos[3 * j + 2] - pos[3 * i + 2]};
+                            if (d[0] > 0.5 * w) d[0] -= w;
+                            else if (d[0] < -0.5 * w) d[0] += w;
+                            if (d[1] > 0.5 * dp) d[1] -= dp;
+                            else if (d[1] < -0.5 * dp) d[1] += dp;
+                            double d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                            if (d2 >= rc2) continue;
+                            count++;
+                            if (fn) fn(ctx, i, j, d, d2);
+                        }
+                    }
+                }
+            }
+    return count;
+}

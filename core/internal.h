@@ -186,6 +186,17 @@ void st_rhs(st_sim *s, const double *pos, double *vel);
 double st_lambda_max(st_sim *s, const double *pos);
 /* The adhesion law f(b) of MODEL.md. */
 double st_adhesion_f(double b, double gamma);
+/* The scalar pair law at distance d with rest length l: the force on i is
+ * g * u (u from i to j; g < 0 pushes i away), dg = dg/dd. Zero beyond the
+ * cut-off or for components the phase does not name. */
+void st_pair_law(const st_params *p, double d, double l, double *g, double *dg);
+/* Rest length of the pair (i, j): 1, or the growing length of a dividing pair. */
+double st_pair_rest_length(const st_sim *s, int i, int j);
+/* Call fn for every unordered pair (i, j) closer than the cut-off at pos;
+ * dx = r_j - r_i (minimum image). Returns the number of pairs. Slower than
+ * st_rhs (a call per pair); for Jacobians, diagnostics and tests. */
+typedef void (*st_pair_fn)(void *ctx, int i, int j, const double dx[3], double d2);
+long st_pairs_foreach(st_sim *s, const double *pos, st_pair_fn fn, void *ctx);
 
 /* sim.c */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
