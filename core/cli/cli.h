@@ -13,4 +13,6 @@ st_status cli_advance(st_sim *s, double t_target, long nsteps, int show, st_erro
 int cli_integrators(void);
 int cli_bench_perf(int argc, char **argv);
 int cli_bench_numerics(int argc, char **argv);
+int cli_sweep(int argc, char **argv);
+int cli_beta(int argc, char **argv);
 #endif

@@ -60,6 +60,8 @@ static void usage(FILE *f) {
           "       stratum scene NAME          print a preset's full JSON\n"
           "       stratum params              the scene parameters (path, type, default, range, doc)\n"
           "       stratum integrators         the integrators by name\n"
+          "       stratum sweep SCENE --seeds N [...]  run seeds in parallel, fit beta\n"
+          "       stratum beta FILE...        fit beta to saved series (see docs/analysis.md)\n"
           "       stratum bench perf [--json] the performance benchmark\n"
           "       stratum bench numerics [--json] the work-precision report\n"
           "SCENE is a preset name or a JSON file ('-' for stdin). Without --hours or --steps\n"
@@ -298,6 +300,8 @@ int main(int argc, char **argv) {
         return 0;
     }
     if (!strcmp(cmd, "integrators")) return cli_integrators();
+    if (!strcmp(cmd, "sweep")) return cli_sweep(argc - 2, argv + 2);
+    if (!strcmp(cmd, "beta")) return cli_beta(argc - 2, argv + 2);
     if (!strcmp(cmd, "bench")) {
         if (argc >= 3 && !strcmp(argv[2], "perf")) return cli_bench_perf(argc - 3, argv + 3);
         if (argc >= 3 && !strcmp(argv[2], "numerics")) return cli_bench_numerics(argc - 3, argv + 3);
