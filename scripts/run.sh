@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# `make run`: start the daemon on 127.0.0.1:8750 with one demo job
+# (paper-rotational, seed 1) running, and say where to look.
+set -eu
+cd "$(dirname "$0")/.."
+PORT=${PORT:-8750}
+BIND=${BIND:-127.0.0.1}
+if [ ! -x build/stratumd ]; then
+  echo "run: build/stratumd is not built; running paper-rotational from the command line instead" >&2
+  exec build/stratum run paper-rotational --progress
+fi
+[ -x scripts/web.sh ] && { scripts/web.sh >/dev/null 2>&1 || echo "run: note: dashboard assets not built (scripts/web.sh failed); the API works" >&2; }
+build/stratumd --bind "$BIND" --port "$PORT" --web web "$@" &
+pid=$!
+trap 'kill -TERM $pid 2>/dev/null; wait $pid' INT TERM
+for _ in $(seq 1 50); do
+  curl -sf "http://$BIND:$PORT/health" >/dev/null 2>&1 && break
+  sleep 0.1
+done
+job=$(curl -sf -X POST "http://$BIND:$PORT/jobs" -H 'Content-Type: application/json' \
+      -d '{"scene": "paper-rotational", "seed": 1}' | sed -n 's/.*"id": *"\{0,1\}\([^",}]*\).*/\1/p')
+curl -sf -X POST "http://$BIND:$PORT/jobs/$job/run" -H 'Content-Type: application/json' -d '{}' >/dev/null || true
+cat <<MSG
+
+  Stratum daemon on http://$BIND:$PORT  (pid $pid)
+  Dashboard:   http://$BIND:$PORT/
+  Demo job:    $job (paper-rotational, seed 1), running
+  Try:         curl -s http://$BIND:$PORT/jobs/$job/stats | head -c 600; echo
+  Stop:        Ctrl-C
+
+MSG
+wait $pid
