@@ -202,7 +202,7 @@ function lineChart(canvasId, keys, { yTitle = '', beginAtZero = false, fill = fa
           label: (item) => `${item.dataset.label}: ${fmt(item.parsed.y)}` } },
       },
       scales: {
-        x: { type: 'linear', bounds: 'data', title: { display: true, text: 't (h)' }, ticks: { maxTicksLimit: 9 }, grid: { display: false } },
+        x: { type: 'linear', bounds: 'data', title: { display: true, text: 't (h)' }, ticks: { maxTicksLimit: 9, includeBounds: false }, grid: { display: false } },
         y: { beginAtZero, title: { display: !!yTitle, text: yTitle }, ticks: { maxTicksLimit: 6, callback: (v) => fmt(v) } },
       },
     },
@@ -649,7 +649,8 @@ async function loadDomain(job) {
 // ---------------------------------------------------------------------------
 function renderJobs() {
   const ul = $('job-list');
-  const jobs = [...state.jobs].sort((a, b) => String(b.id).localeCompare(String(a.id), undefined, { numeric: true }));
+  const jobs = [...state.jobs].sort((a, b) => (num(b.created) ?? 0) - (num(a.created) ?? 0)
+    || String(b.id).localeCompare(String(a.id), undefined, { numeric: true }));
   ul.replaceChildren(...jobs.map((j) => el('li', {
     class: `job-item${String(j.id) === state.selected ? ' selected' : ''}`, 'data-job-id': j.id, tabindex: 0,
     onclick: () => select(String(j.id)), onkeydown: (e) => { if (e.key === 'Enter') select(String(j.id)); },
@@ -749,8 +750,10 @@ async function refreshSelected(force = false) {
     j = await api.job(id);
   } catch (e) {
     if (e instanceof StratumError && e.status === 404) {
-      toast('info', `Job ${id} is gone`, 'It was deleted or the daemon restarted.');
-      await select(null);
+      if (id === state.selected) {
+        toast('info', `Job ${id} is gone`, 'It was deleted or the daemon restarted.', { ttl: 5000 });
+        await select(null);
+      }
       return;
     }
     throw e;
@@ -976,7 +979,7 @@ async function loadParams() {
   try {
     const r = await api.get('/params');
     const list = Array.isArray(r) ? r : r?.params || [];
-    $('param-paths').replaceChildren(...list.filter((p) => p && p.path).map((p) =>
+    $('param-paths').replaceChildren(...list.filter((p) => p && p.path && p.type !== 'group').map((p) =>
       el('option', { value: `${p.path}=${p.default !== undefined ? JSON.stringify(p.default) : ''}` }, p.doc || p.type || '')));
   } catch { /* optional: older daemons have no /params */ }
 }

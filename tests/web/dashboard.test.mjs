@@ -1,0 +1,258 @@
+// Drives the dashboard (web/) served by the real daemon in headless Debian
+// chromium through playwright-core, and checks what it shows against the API.
+//   STRATUM_URL=http://127.0.0.1:PORT [STRATUM_TOKEN_URL=.. STRATUM_TOKEN=..] \
+//   SHOT_DIR=build node dashboard.test.mjs
+// Prints one TAP line per check; exits non-zero on any failure.
+import { chromium } from 'playwright-core';
+import { Client } from '../../clients/js/stratum.js';
+import { check, fail, assert, eq, exitCode } from './tap.mjs';
+
+const base = process.env.STRATUM_URL;
+const shotDir = process.env.SHOT_DIR || 'build';
+const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+const P = 'web: ';
+if (!base) { fail(`${P}STRATUM_URL set`, 'no daemon URL given'); process.exit(1); }
+const api = new Client(base);
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+/** Polls fn until it returns a truthy value; throws the last reason on timeout. */
+async function until(fn, { timeout = 10000, every = 150, what = 'condition' } = {}) {
+  const end = Date.now() + timeout;
+  let last;
+  for (;;) {
+    try {
+      const v = await fn();
+      if (v) return v;
+    } catch (e) { last = e; }
+    if (Date.now() > end) throw new Error(`${what} not met within ${timeout} ms${last ? ` (${last.message})` : ''}`);
+    await sleep(every);
+  }
+}
+
+// The dashboard's number format for integers.
+const fmtInt = (n) => n.toLocaleString('en-US');
+
+let browser;
+const pageErrors = [];
+
+async function newPage(url) {
+  const page = await browser.newPage({ viewport: { width: 1440, height: 1000 }, deviceScaleFactor: 1 });
+  page.on('pageerror', (e) => pageErrors.push(e.message));
+  await page.goto(url);
+  await page.waitForSelector('body[data-ready="1"]', { timeout: 15000 });
+  return page;
+}
+
+/** Headline dataset as plotted: [{x, y}] (undecimated). */
+const headlinePoints = (page) => page.evaluate(() => {
+  const ds = window.__stratum.charts.headline.data.datasets[0];
+  return (ds._data || ds.data).map((p) => [p.x, p.y]);
+});
+
+async function main() {
+  browser = await chromium.launch({
+    executablePath: chromiumPath,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+      '--disable-background-networking', '--disable-component-update', '--disable-sync',
+      '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
+  });
+  const page = await check(`${P}dashboard loads from GET /`, async () => {
+    const p = await newPage(`${base}/`);
+    await until(async () => /ok/.test(await p.textContent('#health-text')), { what: 'health shown' });
+    return p;
+  });
+  if (!page) return;
+
+  await check(`${P}preset list matches GET /scenes`, async () => {
+    const r = await api.scenes();
+    const want = (Array.isArray(r) ? r : r.scenes).map((s) => (typeof s === 'string' ? s : s.name));
+    const got = await page.$$eval('#scene-select option', (os) => os.map((o) => o.value));
+    eq(got, want, 'options');
+  });
+
+  await check(`${P}API error shown for a bad request`, async () => {
+    await page.fill('#seed', 'abc');
+    await page.click('#create-btn');
+    const t = await page.waitForSelector('[data-testid="error-toast"][data-code="bad_field"]', { timeout: 5000 });
+    eq(await t.getAttribute('data-status'), '400', 'status');
+    eq(await t.getAttribute('data-field'), 'seed', 'field');
+    const text = await t.textContent();
+    assert(/seed/.test(text) && /integer/.test(text), `toast gives the API's message (got "${text}")`);
+    assert(await page.$eval('#seed', (e) => e.classList.contains('invalid')), 'the seed input is marked');
+    await page.$$eval('[data-testid="error-toast"] .toast-close', (bs) => bs.forEach((b) => b.click()));
+  });
+
+  const before = new Set((await api.jobs()).map((j) => j.id));
+  const id = await check(`${P}create a job from a preset`, async () => {
+    await page.selectOption('#scene-select', 'paper-base');
+    await page.fill('#seed', '3');
+    await page.fill('#label', 'web-test');
+    await page.click('#create-btn');
+    const id = await until(() => page.evaluate(() => document.body.dataset.selectedJob), { what: 'job selected' });
+    assert(!before.has(id), 'a new job is selected');
+    const j = await api.job(id);
+    eq([j.scene, j.seed, j.label, j.state], ['paper-base', 3, 'web-test', 'paused'], 'the job the API has');
+    await page.waitForSelector(`#job-list [data-job-id="${id}"]`, { timeout: 5000 });
+    eq(await page.textContent('#job-state'), 'paused', 'state badge');
+    return id;
+  });
+  if (!id) return;
+
+  await check(`${P}run starts the job`, async () => {
+    await page.click('#btn-run');
+    await until(async () => (await page.textContent('#job-state')) === 'running', { what: 'badge says running' });
+    eq((await api.job(id)).state, 'running', 'API state');
+  });
+
+  await check(`${P}headline chart updates live while running`, async () => {
+    const n1 = await until(async () => { const n = (await headlinePoints(page)).length; return n >= 3 && n; }, { timeout: 20000, what: '3 samples plotted' });
+    const n2 = await until(async () => { const n = (await headlinePoints(page)).length; return n > n1 && n; }, { timeout: 20000, what: 'more samples plotted' });
+    assert(n2 > n1, `${n1} -> ${n2} points`);
+  });
+
+  await check(`${P}pause stops the job`, async () => {
+    await page.click('#btn-pause');
+    await until(async () => (await page.textContent('#job-state')) === 'paused', { what: 'badge says paused' });
+    eq((await api.job(id)).state, 'paused', 'API state');
+  });
+
+  await check(`${P}headline chart matches GET /jobs/{id}/stats`, async () => {
+    const s = await api.stats(id);
+    const want = s.series.t.map((t, i) => [t, s.series.attached_prolif[i]]);
+    assert(want.length >= 3, `API has samples (${want.length})`);
+    await until(async () => JSON.stringify(await headlinePoints(page)) === JSON.stringify(want),
+      { timeout: 8000, what: `chart points = API series (${want.length} samples, last ${JSON.stringify(want[want.length - 1])})` });
+    await until(async () => (await page.textContent('#kpi-attached_prolif')) === fmtInt(s.latest.attached_prolif),
+      { timeout: 5000, what: `headline tile shows ${s.latest.attached_prolif}` });
+    await until(async () => (await page.textContent('#kpi-cells')) === fmtInt(s.latest.cells), { timeout: 5000, what: `cells tile shows ${s.latest.cells}` });
+  });
+
+  await check(`${P}other charts carry the API's series`, async () => {
+    const s = await api.stats(id);
+    const got = await page.evaluate(() => {
+      const out = {};
+      for (const [name, ch] of Object.entries(window.__stratum.charts))
+        out[name] = ch.data.datasets.map((d) => [d.$key, (d._data || d.data).length]);
+      return out;
+    });
+    const n = s.series.t.length;
+    for (const [k, len] of [...got.population, ...got.velocity, ...got.deaths]) eq(len, n, `${k} points`);
+    const total = await page.evaluate(() => window.__stratum.charts.height.data.datasets[0].data.reduce((a, p) => a + p.y, 0));
+    eq(total, s.height_at_m_end.counts.reduce((a, b) => a + b, 0), 'height histogram total');
+  });
+
+  await check(`${P}3D view renders the cells`, async () => {
+    const dump = await api.cells(id);
+    await page.click('#btn-cells');
+    await until(() => page.evaluate((n) => window.__stratum.view.visible === n, dump.cells.length), { timeout: 8000, what: `${dump.cells.length} cells drawn` });
+    const mode = await page.evaluate(() => window.__stratum.view.mode);
+    eq(mode, 'webgl', 'rendered with WebGL');
+    const px = await page.evaluate(() => {
+      const src = document.querySelector('[data-testid="cells-canvas"]');
+      const c = document.createElement('canvas');
+      c.width = src.width; c.height = src.height;
+      const g = c.getContext('2d');
+      g.drawImage(src, 0, 0);
+      const d = g.getImageData(0, 0, c.width, c.height).data;
+      let colored = 0;
+      for (let i = 0; i < d.length; i += 4) {
+        if (d[i + 3] < 20) continue;
+        if (Math.max(d[i], d[i + 1], d[i + 2]) - Math.min(d[i], d[i + 1], d[i + 2]) > 60) colored++;
+      }
+      return { colored, total: d.length / 4 };
+    });
+    assert(px.colored > px.total * 0.02, `coloured cell pixels: ${px.colored} of ${px.total}`);
+    const legend = await page.textContent('#lg-pa');
+    const pa = dump.cells.filter((c) => c.type === 'prolif' && c.attached).length;
+    eq(legend, fmtInt(pa), 'legend count of attached proliferative cells');
+  });
+
+  await check(`${P}orbit controls move the camera`, async () => {
+    const cam = () => page.evaluate(() => window.__stratum.view.camera.position.toArray().map((v) => +v.toFixed(4)));
+    const a = await cam();
+    const box = await (await page.$('[data-testid="cells-canvas"]')).boundingBox();
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    await page.mouse.down();
+    await page.mouse.move(box.x + box.width / 2 + 120, box.y + box.height / 2 + 30, { steps: 6 });
+    await page.mouse.up();
+    const b = await cam();
+    assert(JSON.stringify(a) !== JSON.stringify(b), `camera moved (${a} -> ${b})`);
+    await page.click('#btn-reset-view');
+  });
+
+  await check(`${P}screenshot of the dashboard`, async () => {
+    await page.evaluate(() => window.scrollTo(0, 0));
+    await sleep(200);
+    await page.screenshot({ path: `${shotDir}/dashboard.png`, fullPage: true });
+    const card = await page.$('.card-3d');
+    await card.screenshot({ path: `${shotDir}/dashboard-cells.png` });
+  });
+
+  await check(`${P}step advances by the given hours`, async () => {
+    const t0 = (await api.job(id)).t;
+    await page.fill('#step-hours', '2');
+    await page.click('#btn-step');
+    const j = await until(async () => { const j = await api.job(id); return j.state === 'paused' && j.t > t0 + 1.999 && j; }, { timeout: 20000, what: 'the job stepped 2 h' });
+    assert(Math.abs(j.t - (t0 + 2)) < 1e-6, `t ${t0} -> ${j.t}`);
+    await until(async () => (await page.textContent('#job-t')).startsWith(`${j.t.toFixed(j.t < 100 ? 2 : 1)} h`), { what: 'time shown' });
+  });
+
+  const sid = await check(`${P}snapshot from the dashboard`, async () => {
+    const have = new Set((await api.snapshots()).map((s) => s.snapshot));
+    await page.click('#btn-snapshot');
+    await page.waitForSelector('[data-testid="notice"]', { timeout: 5000 });
+    const s = await until(async () => (await api.snapshots()).find((x) => !have.has(x.snapshot)), { what: 'a new snapshot' });
+    await page.waitForSelector(`#snap-list [data-snapshot="${s.snapshot}"]`, { timeout: 8000 });
+    return s.snapshot;
+  });
+
+  if (sid) {
+    await check(`${P}fork a job from the snapshot`, async () => {
+      await page.click(`#snap-list [data-snapshot="${sid}"] button`);
+      const fid = await until(async () => { const v = await page.evaluate(() => document.body.dataset.selectedJob); return v && v !== id && v; }, { what: 'the fork is selected' });
+      const [f, snap] = await Promise.all([api.job(fid), api.snapshots().then((l) => l.find((x) => x.snapshot === sid))]);
+      assert(Math.abs(f.t - snap.t) < 1e-9, `the fork starts at the snapshot's time (${f.t} vs ${snap.t})`);
+      await api.delete(fid);
+    });
+  }
+
+  await check(`${P}delete (with confirmation) removes the job`, async () => {
+    await page.click(`#job-list [data-job-id="${id}"]`);
+    await until(() => page.evaluate((id) => document.body.dataset.selectedJob === id, id), { what: 'job reselected' });
+    await page.click('#btn-delete');
+    assert((await page.textContent('#btn-delete')) === 'Confirm delete', 'asks to confirm');
+    await page.click('#btn-delete');
+    await until(async () => !(await page.$(`#job-list [data-job-id="${id}"]`)), { what: 'gone from the list' });
+    const e = await api.job(id).then(() => null, (err) => err);
+    assert(e && e.status === 404, 'GET /jobs/{id} is 404');
+    assert(await page.isVisible('#empty-state'), 'the empty state is shown');
+  });
+
+  await page.close();
+
+  if (process.env.STRATUM_TOKEN_URL) {
+    await check(`${P}token field: 401 shown, then the saved token is used`, async () => {
+      const p = await newPage(`${process.env.STRATUM_TOKEN_URL}/`);
+      await p.waitForSelector('[data-testid="error-toast"][data-code="unauthorized"]', { timeout: 5000 });
+      eq(await p.$$eval('#scene-select option', (os) => os.length), 0, 'no presets without a token');
+      await p.fill('#token', process.env.STRATUM_TOKEN);
+      await p.click('#token-form button');
+      await until(async () => (await p.$$eval('#scene-select option', (os) => os.length)) > 0, { what: 'presets loaded with the token' });
+      eq(await p.evaluate(() => localStorage.getItem('stratum.token')), process.env.STRATUM_TOKEN, 'token stored in localStorage');
+      await p.reload();
+      await p.waitForSelector('body[data-ready="1"]');
+      await until(async () => (await p.$$eval('#scene-select option', (os) => os.length)) > 0, { what: 'presets loaded after reload' });
+      await p.close();
+    });
+  }
+
+  await check(`${P}no uncaught page errors`, async () => {
+    assert(pageErrors.length === 0, pageErrors.join(' | '));
+  });
+}
+
+main().catch((e) => fail(`${P}unexpected error`, e && e.message ? e.message.split('\n')[0] : e))
+  .finally(async () => {
+    if (browser) await browser.close().catch(() => {});
+    process.exit(exitCode());
+  });
