@@ -65,8 +65,8 @@ function fmt(v) {
   if (Number.isInteger(n)) return n.toLocaleString('en-US');
   const a = Math.abs(n);
   if (a >= 1000) return n.toLocaleString('en-US', { maximumFractionDigits: 1 });
-  if (a >= 1) return n.toFixed(2);
-  if (a >= 1e-3) return n.toPrecision(3);
+  if (a >= 1) return String(+n.toFixed(2));
+  if (a >= 1e-3) return String(+n.toPrecision(3));
   if (a === 0) return '0';
   return n.toExponential(2);
 }
@@ -185,7 +185,7 @@ function pointsOf(key) {
   return s.points.get(key);
 }
 
-function lineChart(canvasId, keys, { yTitle = '', beginAtZero = false, fill = false, legend = true } = {}) {
+function lineChart(canvasId, keys, { yTitle = '', beginAtZero = false, fill = false, legend = true, suggestedMax } = {}) {
   const ch = new window.Chart($(canvasId), {
     type: 'line',
     data: { datasets: [] },
@@ -203,7 +203,7 @@ function lineChart(canvasId, keys, { yTitle = '', beginAtZero = false, fill = fa
       },
       scales: {
         x: { type: 'linear', bounds: 'data', title: { display: true, text: 't (h)' }, ticks: { maxTicksLimit: 9, includeBounds: false }, grid: { display: false } },
-        y: { beginAtZero, title: { display: !!yTitle, text: yTitle }, ticks: { maxTicksLimit: 6, callback: (v) => fmt(v) } },
+        y: { beginAtZero, suggestedMax, title: { display: !!yTitle, text: yTitle }, ticks: { maxTicksLimit: 6, callback: (v) => fmt(v) } },
       },
     },
   });
@@ -229,7 +229,7 @@ function hexAlpha(hex, a) {
 function makeCharts() {
   charts.headline = lineChart('chart-headline', ['attached_prolif'], { yTitle: 'cells', beginAtZero: true, fill: true, legend: false });
   charts.population = lineChart('chart-population', ['cells', 'prolif', 'diff', 'attached'], { yTitle: 'cells', beginAtZero: true });
-  charts.deaths = lineChart('chart-deaths', ['death_rate'], { yTitle: '1/h', beginAtZero: true, fill: true, legend: false });
+  charts.deaths = lineChart('chart-deaths', ['death_rate'], { yTitle: '1/h', beginAtZero: true, fill: true, legend: false, suggestedMax: 1e-3 });
   charts.velocity = lineChart('chart-velocity', ['vx', 'vy', 'vz', 'speed'], { yTitle: 'CD/h' });
   charts.any = lineChart('chart-any', [], { legend: false });
   charts.height = new window.Chart($('chart-height'), {
