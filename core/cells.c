@@ -129,6 +129,8 @@ static st_status init_grid(st_sim *s, json_t *g, st_error *err) {
                     z += jitter * (2 * gsl_rng_uniform(s->rng) - 1);
                 }
                 int c = add_cell(s, x, y, z, type);
+                /* A cell generated on the membrane starts attached there. */
+                s->attached[c] = s->P->has_membrane && z == 0;
                 s->age[c] = draw_age(s);
                 s->g1[c] = draw_g1(s);
             }

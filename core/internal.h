@@ -104,6 +104,30 @@ typedef struct st_sample {
 #define ST_NSAMPLE_FIELDS 19 /* doubles in st_sample, t included */
 extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 
+/* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
+
+#define ST_NL_BLOCK 32     /* rows per block of the force kernel */
+#define ST_NL_KCOLS 8      /* doubles per candidate in the kernel's scratch */
+#define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
+
+typedef struct st_nlist {
+    int n;                   /* cells at the last build; -1 when invalid */
+    int cap;                 /* capacity of ref, ref_id, start, bins per cell */
+    double rc, skin, w, d;   /* cut-off, skin and domain of the last build */
+    double *ref;             /* 3n: positions at the build */
+    long long *ref_id;       /* n: ids at the build (slough, division, sort invalidate) */
+    int *start;              /* n + 1: row i is nbr[start[i] .. start[i+1]) */
+    int *nbr;                /* neighbours j > i within rc + skin, ascending per row */
+    long len, ecap;          /* entries used, capacity */
+    int nbx, nby, nbz, bins_cap;
+    int *bin_start, *bin_cells, *cell_bin; /* the build's cell list */
+    double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
+    int *kidx;               /* kernel scratch: 2 x kcap ints */
+    long kcap;
+    long builds;             /* rebuilds so far (diagnostics) */
+    double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */
+} st_nlist;
+
 /* ===== The simulation ==================================================== */
 
 struct st_sim {
@@ -113,9 +137,12 @@ struct st_sim {
     st_phase *phases;
     const st_params *P;      /* == &phases[phase].p */
 
-    /* Time. */
+    /* Time: t = t_dt0 + k_dt * dt, exact multiples of dt since the last change
+     * of dt (no drift from repeated addition). */
     double t;
     long steps;
+    double t_dt0;            /* time at which the current dt took effect */
+    long k_dt;               /* steps taken since */
 
     /* Cells: contiguous arrays, capacity cap. */
     int n, cap;
@@ -138,6 +165,10 @@ struct st_sim {
     int *bin_cells;          /* cap */
     int *cell_bin;           /* cap */
 
+    /* Verlet neighbour list of the pair forces (performance only: the forces do
+     * not depend on when it was built; see neighbours.c). Not snapshotted. */
+    st_nlist nl;
+
     /* Random numbers. */
     gsl_rng *rng;
 
@@ -149,6 +180,10 @@ struct st_sim {
     long accepted;           /* accepted sub-steps, total */
     long deaths_total, deaths_interval, births_total;
     double integ_h;          /* adaptive integrators' current step, h (0 = unset) */
+    /* numerics: private scratch of an integrator (never saved; rebuilt on demand),
+     * freed by integ_ws_free at st_sim_free. */
+    void *integ_ws;
+    void (*integ_ws_free)(void *ws);
 
     /* Statistics. */
     double next_sample;
@@ -178,6 +213,12 @@ st_status st_cells_init(st_sim *s, json_t *cells, st_error *err);
 void st_cells_remove(st_sim *s, int i);
 double st_cycle_length(const st_params *p, double g1);
 
+/* neighbours.c */
+int st_nlist_build(st_sim *s, const double *pos, double skin);
+int st_nlist_valid(const st_sim *s, const double *pos);
+void st_nlist_free(st_nlist *nl);
+size_t st_nlist_memory(const st_nlist *nl);
+
 /* forces.c */
 /* Velocities vel = F(pos)/eta for all cells at positions pos (3n). Uses the
  * cells' types, ages, pairs and attachments as they are. */
@@ -197,6 +238,9 @@ double st_pair_rest_length(const st_sim *s, int i, int j);
  * st_rhs (a call per pair); for Jacobians, diagnostics and tests. */
 typedef void (*st_pair_fn)(void *ctx, int i, int j, const double dx[3], double d2);
 long st_pairs_foreach(st_sim *s, const double *pos, st_pair_fn fn, void *ctx);
+
+/* presets.c (numerics): the packed tissue of core/fixture_tissue.c as a cells object {"list": [...]}. */
+json_t *st_fixture_tissue_cells(void);
 
 /* sim.c */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);

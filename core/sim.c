@@ -13,6 +13,7 @@
  *   7. pinning of proliferative heights;
  *   8. ages and time advance; statistics are sampled; phases switch.
  * A failure in 2 or 5 returns before anything of that stage is committed. */
+#include <stdio.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -22,6 +23,10 @@
 #define T_EPS 1e-9
 
 static void set_phase(st_sim *s, int k) {
+    if (s->P && s->P->dt != s->phases[k].p.dt) {
+        s->t_dt0 = s->t;
+        s->k_dt = 0;
+    }
     s->phase = k;
     s->P = &s->phases[k].p;
     s->rc = s->P->has_adhesion ? 2.0 : 1.0;
@@ -71,7 +76,10 @@ void st_sim_free(st_sim *s) {
     free(s->bin_start);
     free(s->bin_cells);
     free(s->cell_bin);
+    if (getenv("ST_NL_DEBUG")) fprintf(stderr, "nl builds %ld steps %ld\n", s->nl.builds, s->steps);
+    st_nlist_free(&s->nl); /* perf: neighbour list (neighbours.c) */
     if (s->rng) gsl_rng_free(s->rng);
+    if (s->integ_ws_free) s->integ_ws_free(s->integ_ws); /* numerics: integrator scratch */
     st_stats_free(s);
     free(s);
 }
@@ -302,7 +310,8 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
 
     for (int i = 0; i < s->n; i++) s->age[i] += dt;
     s->steps++;
-    s->t += dt;
+    s->k_dt++;
+    s->t = s->t_dt0 + (double)s->k_dt * dt;
     if (s->t >= s->next_sample - T_EPS && st_stats_sample(s))
         return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
     if (phase_end_reached(s) && s->phase + 1 < s->nphases) set_phase(s, s->phase + 1);
@@ -356,12 +365,18 @@ st_status st_sim_set(st_sim *s, json_t *overrides, st_error *err) {
     int phase = s->phase;
     /* Re-locate the phase by time: phases ended before t stay ended. */
     while (phase >= n) phase--;
+    double old_dt = s->P->dt;
     json_decref(s->scene);
     free(s->phases);
     s->scene = sc;
     s->phases = ph;
     s->nphases = n;
+    s->P = NULL;
     set_phase(s, phase);
+    if (s->P->dt != old_dt) {
+        s->t_dt0 = s->t;
+        s->k_dt = 0;
+    }
     return ST_OK;
 }
 
@@ -381,7 +396,8 @@ long st_sim_npairs(const st_sim *s) { return s->npairs; }
 size_t st_sim_memory(const st_sim *s) {
     size_t per = 3 * 8 * 3 + 3 * 8 * ST_WORK_VECTORS + 8 * 2 + 8 * 2 + 2 + 4 + 8 + 4 + 4;
     return sizeof *s + (size_t)s->cap * per + (size_t)s->bins_cap * 4 + (size_t)s->samples_cap * sizeof(st_sample) +
-           (size_t)s->heights_cap * 16 + (size_t)s->nphases * sizeof(st_phase);
+           (size_t)s->heights_cap * 16 + (size_t)s->nphases * sizeof(st_phase) +
+           st_nlist_memory(&s->nl); /* perf: neighbour list */
 }
 
 json_t *st_sim_scene_json(const st_sim *s) { return json_deep_copy(s->scene); }

@@ -91,9 +91,10 @@ json_t *st_sim_snapshot(const st_sim *s) {
                                  (json_int_t)s->accepted, "deaths_total", (json_int_t)s->deaths_total,
                                  "deaths_interval", (json_int_t)s->deaths_interval, "births_total",
                                  (json_int_t)s->births_total);
-    json_t *snap = json_pack("{s:s, s:i, s:s, s:O, s:I, s:f, s:I, s:i, s:I, s:f, s:{s:s, s:s}, s:o, s:o, s:o}",
+    json_t *snap = json_pack("{s:s, s:i, s:s, s:O, s:I, s:f, s:I, s:f, s:I, s:i, s:I, s:f, s:{s:s, s:s}, s:o, s:o, s:o}",
                              "format", SNAP_FORMAT, "version", SNAP_VERSION, "stratum", ST_VERSION, "scene",
                              s->scene, "seed", (json_int_t)s->seed, "t", s->t, "steps", (json_int_t)s->steps,
+                             "t_dt0", s->t_dt0, "k_dt", (json_int_t)s->k_dt,
                              "phase", s->phase, "next_id", (json_int_t)s->next_id, "integ_h", s->integ_h, "rng",
                              "type", gsl_rng_name(s->rng), "state", hex, "counters", counters, "stats", stats,
                              "cells", c);
@@ -200,6 +201,12 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         }
     s->t = jget(json_object_get(snap, "t"));
     s->steps = (long)json_integer_value(json_object_get(snap, "steps"));
+    s->t_dt0 = jget(json_object_get(snap, "t_dt0"));
+    s->k_dt = (long)json_integer_value(json_object_get(snap, "k_dt"));
+    if (!isfinite(s->t_dt0)) { /* older snapshot: restart the exact clock here */
+        s->t_dt0 = jget(json_object_get(snap, "t"));
+        s->k_dt = 0;
+    }
     s->next_id = json_integer_value(json_object_get(snap, "next_id"));
     s->integ_h = jget(json_object_get(snap, "integ_h"));
     if (!isfinite(s->t) || s->t < 0) {
