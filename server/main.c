@@ -175,6 +175,7 @@ int main(int argc, char **argv) {
     }
     sd_find_web(web);
     sd_started = sd_now();
+    json_object_seed(0); /* Seed jansson's hash tables once, before any thread. */
 
     /* Signals are taken by sigwait() below; every thread inherits the mask. */
     sigset_t sigs;

@@ -40,7 +40,9 @@ class Daemon:
     def __init__(self, *args, token=None, web=WEB):
         self.port = free_port()
         self.token = token
-        cmd = [DAEMON, "--bind", "127.0.0.1", "--port", str(self.port)]
+        # STRATUMD_WRAP="valgrind --leak-check=full" runs the daemon under a tool.
+        wrap = os.environ.get("STRATUMD_WRAP", "").split()
+        cmd = wrap + [DAEMON, "--bind", "127.0.0.1", "--port", str(self.port)]
         if web:
             cmd += ["--web", web]
         if token:
@@ -52,7 +54,7 @@ class Daemon:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.err, env=env)
         self.base = f"http://127.0.0.1:{self.port}"
         self.client = Client(self.base, token=token)
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + (60 if wrap else 10)
         while True:
             try:
                 Client(self.base).health()
@@ -86,7 +88,7 @@ class Daemon:
         conn.close()
         return r.status, hdrs, data
 
-    def stop(self, sig=signal.SIGTERM, timeout=15):
+    def stop(self, sig=signal.SIGTERM, timeout=60):
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
