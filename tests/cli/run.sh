@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# Black-box tests of `stratum sweep` and `stratum beta` on a short protocol:
+# paper-base with a 24 h fill and a 24 h release, 3 seeds. Prints TAP lines.
+# STRATUM=path/to/stratum overrides the binary (default build/stratum).
+set -u
+cd "$(dirname "$0")/../.."
+bin=${STRATUM:-build/stratum}
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+fails=0
+ok() { echo "ok - $*"; }
+nok() { echo "not ok - $*"; fails=$((fails+1)); }
+check() { local what=$1; shift; if "$@"; then ok "$what"; else nok "$what"; fi; }
+P='phases=[{"name":"fill","hours":24,"set":{"pin_prolif":true}},{"name":"release","hours":24,"set":{"pin_prolif":false}}]'
+
+"$bin" sweep paper-base --seeds 3 --threads 1 --set "$P" --out "$tmp/t1.json" --quiet >"$tmp/t1.txt" 2>"$tmp/t1.err"
+check "sweep with 1 thread exits 0" [ $? -eq 0 ]
+"$bin" sweep paper-base --seeds 3 --threads 2 --set "$P" --out "$tmp/t2.json" --quiet >"$tmp/t2.txt" 2>"$tmp/t2.err"
+check "sweep with 2 threads exits 0" [ $? -eq 0 ]
+check "table names both analyses" grep -q "survival .*beta = " "$tmp/t2.txt"
+
+py() { python3 - "$@"; }
+check "1 thread and 2 threads give identical series and beta" py "$tmp/t1.json" "$tmp/t2.json" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+for d in (a, b):
+    d.pop("wall_s"); d.pop("threads")
+sys.exit(0 if a == b else 1)
+PY
+check "series start at the release (t = 0, 100 attached prolif) with 5 samples" py "$tmp/t2.json" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1])); s = d["sets"][0]
+ok = d["t_release"] == 24 and s["t"] == [0, 6, 12, 18, 24] and len(s["series"]) == 3
+ok = ok and all(len(r) == 5 and r[0] == 100 for r in s["series"]) and s["beta"]["least_squares"]["rule"] in ("least_squares", "mean_final")
+sys.exit(0 if ok else 1)
+PY
+
+# The fork path: forking the fill with the default alpha* must equal running straight through.
+"$bin" sweep paper-base --seeds 3 --threads 2 --set "$P" --vary forces.membrane_adhesion.alpha_prolif=50,150 \
+  --fill-snapshot-dir "$tmp/fills" --out "$tmp/v.json" --quiet >"$tmp/v.txt" 2>"$tmp/v.err"
+check "sweep --vary exits 0" [ $? -eq 0 ]
+check "fork with the default alpha* equals the straight run" py "$tmp/t2.json" "$tmp/v.json" <<'PY'
+import json, sys
+a, v = (json.load(open(f)) for f in sys.argv[1:3])
+sys.exit(0 if v["sets"][0]["series"] == a["sets"][0]["series"] and len(v["sets"]) == 2 else 1)
+PY
+check "fill snapshots written per seed" [ -s "$tmp/fills/fill-seed1.json" -a -s "$tmp/fills/fill-seed3.json" ]
+"$bin" sweep paper-base --seeds 3 --threads 2 --set "$P" --vary forces.membrane_adhesion.alpha_prolif=50,150 \
+  --fill-snapshot-dir "$tmp/fills" --out "$tmp/v2.json" --quiet >/dev/null 2>&1
+check "a second sweep reuses the fills and gives the same series" py "$tmp/v.json" "$tmp/v2.json" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+sys.exit(0 if b["fills_reused"] == 3 and [s["series"] for s in a["sets"]] == [s["series"] for s in b["sets"]] else 1)
+PY
+
+# stratum beta on the saved series reproduces the sweep's report.
+"$bin" beta "$tmp/v.json" --json >"$tmp/b.json" 2>"$tmp/b.err"
+check "beta FILE exits 0" [ $? -eq 0 ]
+check "beta FILE reproduces the sweep's estimates" py "$tmp/v.json" "$tmp/b.json" <<'PY'
+import json, sys
+v, b = (json.load(open(f)) for f in sys.argv[1:3])
+sys.exit(0 if [s["beta"] for s in v["sets"]] == [r["beta"] for r in b["results"]] else 1)
+PY
+printf '{"t": [0, 10, 20, 30, 40, 50], "series": [[10, 8, 7, 6, 6, 6], [10, 9, 7, 7, 6, 6], [10, 9, 8, 6, 6, 5]]}' >"$tmp/simple.json"
+"$bin" beta "$tmp/simple.json" >"$tmp/s.txt" 2>&1
+check "beta on a simple {t, series} document" grep -q "least squares" "$tmp/s.txt"
+
+"$bin" sweep paper-base >/dev/null 2>&1; check "sweep without --seeds is a usage error (2)" [ $? -eq 2 ]
+"$bin" sweep paper-base --seeds 2 --set "$P" --vary nosuch.field=1,2 --quiet >/dev/null 2>"$tmp/e.err"
+check "an invalid --vary path is rejected before running" [ $? -eq 2 ]
+"$bin" beta "$tmp/nope.json" >/dev/null 2>&1; check "beta on a missing file fails" [ $? -ne 0 ]
+[ $fails -eq 0 ]
