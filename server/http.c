@@ -151,6 +151,32 @@ static enum MHD_Result sd_access(void *cls, struct MHD_Connection *c, const char
     return sd_handle(c, url, method, u);
 }
 
+static int sd_hexval(char c) {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* Decode %HH in paths and query arguments, in place. A decoded NUL would cut
+ * the C string short ("/index.html%00.js" -> "/index.html"), so it becomes
+ * 0x01 instead: a control character that no route and no file name matches. */
+static size_t sd_unescape(void *cls, struct MHD_Connection *c, char *s) {
+    char *w = s;
+    for (const char *r = s; *r; r++) {
+        int hi, lo;
+        if (r[0] == '%' && (hi = sd_hexval(r[1])) >= 0 && (lo = sd_hexval(r[2])) >= 0) {
+            int v = hi * 16 + lo;
+            *w++ = (char)(v ? v : 1);
+            r += 2;
+        } else {
+            *w++ = *r;
+        }
+    }
+    *w = 0;
+    return (size_t)(w - s);
+}
+
 static void sd_completed(void *cls, struct MHD_Connection *c, void **con_cls, enum MHD_RequestTerminationCode toe) {
     sd_upload *u = *con_cls;
     if (u) {
@@ -209,6 +235,7 @@ int sd_http_start(void) {
                                  MHD_OPTION_CONNECTION_LIMIT, (unsigned)sd_cfg.max_conns,
                                  MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)sd_cfg.timeout_s,
                                  MHD_OPTION_NOTIFY_COMPLETED, sd_completed, NULL,
+                                 MHD_OPTION_UNESCAPE_CALLBACK, sd_unescape, NULL,
                                  MHD_OPTION_END);
     if (!sd_daemon) {
         fprintf(stderr, "stratumd: cannot start the HTTP server on %s:%d\n", sd_cfg.bind, sd_port);

@@ -424,6 +424,16 @@ int sd_jobs_running(void) {
     return running;
 }
 
+void sd_jobs_foreach(void (*fn)(sd_job *j, void *ctx), void *ctx) {
+    int n;
+    sd_job **v = sd_jobs_grab(&n);
+    for (int i = 0; i < n; i++) {
+        fn(v[i], ctx);
+        sd_job_release(v[i]);
+    }
+    free(v);
+}
+
 void sd_jobs_pause_all(void) {
     pthread_mutex_lock(&sd_reg_mu);
     sd_shutting = 1;

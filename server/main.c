@@ -23,7 +23,8 @@ static void sd_usage(FILE *f) {
             "\n"
             "  --bind ADDR          listen address (default 127.0.0.1; loopback only unless told)\n"
             "  --port N             listen port (default 8750; 0 picks a free one and prints it)\n"
-            "  --state-dir DIR      write snapshots there as SID.json and load them at start\n"
+            "  --state-dir DIR      write snapshots there as SID.json and load them at start; on\n"
+            "                       SIGINT/SIGTERM every job is saved there as a snapshot too\n"
             "  --token T            require \"Authorization: Bearer T\" on every route but GET /health\n"
             "                       and the static files (default: $STRATUM_TOKEN if set, else none)\n"
             "  --max-jobs N         jobs alive at once; more get 429 too_many_jobs (default 32)\n"
@@ -108,6 +109,34 @@ static void sd_start_demo(const char *scene_name) {
     if (sd_job_go(j, SD_GO_END, 0, 0, msg, sizeof msg, &field)) fprintf(stderr, "stratumd: --demo: %s\n", msg);
     else printf("stratumd: demo job %s (%s, seed 1) running\n", sd_job_id(j), scene_name);
     sd_job_release(j);
+}
+
+/* On shutdown with --state-dir, every job is saved as a snapshot there, so
+ * no work is lost: POST /jobs {"from_snapshot": SID} continues it. */
+typedef struct {
+    json_t *doc;
+    double t;
+    long steps;
+} sd_save;
+
+static void sd_save_fn(sd_job *j, st_sim *sim, void *ctx) {
+    sd_save *s = ctx;
+    s->doc = st_sim_snapshot(sim);
+    s->t = st_sim_time(sim);
+    s->steps = st_sim_steps(sim);
+}
+
+static void sd_save_job(sd_job *j, void *ctx) {
+    sd_save s = {NULL, 0, 0};
+    char sid[32];
+    if (sd_job_call(j, sd_save_fn, &s, 0) != 0 || !s.doc) {
+        json_decref(s.doc);
+        fprintf(stderr, "stratumd: job %s: could not snapshot it\n", sd_job_id(j));
+        return;
+    }
+    if (sd_snapshot_add(s.doc, sd_job_id(j), s.t, s.steps, sid, sizeof sid) == 0)
+        fprintf(stderr, "stratumd: job %s saved as snapshot %s (t = %.6g h, %ld steps)\n", sd_job_id(j), sid, s.t,
+                s.steps);
 }
 
 int main(int argc, char **argv) {
@@ -207,6 +236,7 @@ int main(int argc, char **argv) {
     fprintf(stderr, "stratumd: %s: pausing %d running job(s) and stopping\n", sig == SIGINT ? "SIGINT" : "SIGTERM",
             sd_jobs_running());
     sd_jobs_pause_all();
+    if (sd_cfg.state_dir) sd_jobs_foreach(sd_save_job, NULL);
     sd_http_stop();
     sd_jobs_free_all();
     sd_snapshots_free();

@@ -172,6 +172,8 @@ typedef struct sd_job sd_job;
 int sd_jobs_init(void);
 /* Pause every running job at its next step boundary and release waiters. */
 void sd_jobs_pause_all(void);
+/* Call fn on every job (oldest first), each held by a reference. */
+void sd_jobs_foreach(void (*fn)(sd_job *j, void *ctx), void *ctx);
 /* Stop all job threads and free everything (after the HTTP server stopped). */
 void sd_jobs_free_all(void);
 int sd_jobs_count(void);

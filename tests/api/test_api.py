@@ -471,6 +471,14 @@ class TestConcurrency(Base):
         self.assertApiError(400, "invalid_scene", None, self.c.create_job, from_snapshot=sid,
                             set={"forces.repulsion.k": -1})
 
+    def test_delete_snapshot(self):
+        j = self.job()
+        sid = self.c.snapshot(j["id"])["snapshot"]
+        self.assertEqual(self.c.delete_snapshot(sid), {"snapshot": sid, "deleted": True})
+        self.assertNotIn(sid, [s["snapshot"] for s in self.c.snapshots()])
+        self.assertApiError(404, "unknown_snapshot", None, self.c.get_snapshot, sid)
+        self.assertApiError(404, "unknown_snapshot", None, self.c.delete_snapshot, sid)
+
     def test_snapshot_while_running(self):
         j = self.job()
         self.c.run(j["id"])
@@ -538,7 +546,8 @@ class TestLimits(unittest.TestCase):
         os.symlink(cls.outside.name, os.path.join(w, "leak.txt"))
         os.symlink("/", os.path.join(w, "root"))
         os.symlink(os.path.join(w, "sub", "a.js"), os.path.join(w, "inside.js"))
-        cls.d = Daemon("--max-jobs", "2", "--max-body", "4096", "--cors", "http://example.test", web=w)
+        cls.d = Daemon("--max-jobs", "2", "--max-body", "4096", "--cors", "http://example.test", "--timeout", "1",
+                       web=w)
 
     @classmethod
     def tearDownClass(cls):
@@ -566,6 +575,18 @@ class TestLimits(unittest.TestCase):
         self.assertEqual(r.status, 413)
         self.assertEqual(json.loads(r.read())["error"]["code"], "too_large")
         conn.close()
+
+    def test_wait_longer_than_connection_timeout(self):
+        c = self.d.client
+        j = c.create_job("relax", set={"hours": 1e6})
+        try:
+            threading.Timer(1.6, lambda: c.pause(j["id"])).start()
+            t0 = time.monotonic()
+            r = c.run(j["id"], wait=True)  # blocks beyond --timeout 1: the idle timeout must not cut it
+            self.assertGreater(time.monotonic() - t0, 1.5)
+            self.assertEqual(r["state"], "paused")
+        finally:
+            c.delete(j["id"])
 
     def test_max_jobs_429(self):
         c = self.d.client
@@ -689,10 +710,14 @@ class TestSignals(unittest.TestCase):
         self.assertLess(time.monotonic() - t0, 5)
         self.assertFalse(th.is_alive())
         self.assertIn("stopped", d.stderr())
-        # Snapshots written to --state-dir are there after a restart.
+        self.assertIn(f"job {j['id']} saved as snapshot", d.stderr())
+        # Snapshots written to --state-dir (the one taken and the one saved at
+        # shutdown) are there after a restart.
         d2 = Daemon("--state-dir", state.name)
         try:
-            self.assertIn(sid, [s["snapshot"] for s in d2.client.snapshots()])
+            snaps = d2.client.snapshots()
+            self.assertIn(sid, [s["snapshot"] for s in snaps])
+            self.assertEqual(len(snaps), 2)
             k = d2.client.create_job(from_snapshot=sid)
             self.assertEqual(d2.client.step(k["id"], steps=5, wait=True)["state"], "paused")
         finally:
