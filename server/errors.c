@@ -62,15 +62,27 @@ void sd_reply_json(sd_req *r, int status, json_t *v) {
     r->ctype = "application/json";
 }
 
+/* Drop a UTF-8 sequence cut short at the end of s (after a truncating printf). */
+static void sd_utf8_trim(char *s) {
+    size_t n = strlen(s), k = n;
+    while (k > 0 && n - k < 4 && ((unsigned char)s[k - 1] & 0xC0) == 0x80) k--;
+    if (k == 0) return;
+    unsigned char lead = (unsigned char)s[k - 1];
+    size_t want = lead >= 0xF0 ? 4 : lead >= 0xE0 ? 3 : lead >= 0xC0 ? 2 : 1;
+    if (k - 1 + want > n) s[k - 1] = 0;
+}
+
 void sd_reply_error(sd_req *r, const char *code, const char *field, const char *fmt, ...) {
     const sd_error_code *e = sd_error_find(code);
     if (!e) e = sd_error_find("internal");
     char msg[1024];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
+    int n = vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
+    if (n >= (int)sizeof msg) sd_utf8_trim(msg);
     json_t *err = json_pack("{s:s, s:s}", "code", e->code, "message", msg);
+    if (!err) err = json_pack("{s:s, s:s}", "code", e->code, "message", e->doc);
     if (err && field && *field) json_object_set_new(err, "field", json_string(field));
     json_t *body = err ? json_pack("{s:o}", "error", err) : NULL;
     char *s = body ? json_dumps(body, JSON_COMPACT) : NULL;

@@ -95,6 +95,8 @@ void sd_h_jobs_create(sd_req *r) {
         field = "seed", why = "seed cannot be combined with from_snapshot: the snapshot carries its random state";
     else if (until && json_is_false(start_v))
         field = "until_hours", why = "until_hours needs \"start\": true";
+    else if (json_string_length(json_object_get(r->body, "label")) > 120)
+        field = "label", why = "label is longer than 120 bytes";
     if (why) {
         sd_reply_error(r, "bad_field", field, "%s", why);
         return;
@@ -219,6 +221,10 @@ void sd_h_job_step(sd_req *r) {
     }
     if (!steps && !hours) {
         sd_reply_error(r, "bad_field", "steps", "field \"steps\" or \"hours\" is required");
+        return;
+    }
+    if (steps && json_integer_value(steps) > 1000000000000LL) {
+        sd_reply_error(r, "bad_field", "steps", "steps must be at most 1e12");
         return;
     }
     sd_job *j = sd_job_or_reply(r);

@@ -96,6 +96,17 @@ double sd_wall_now(void) {
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* Copy src into dst (cap bytes), cutting only at a UTF-8 character boundary. */
+static void sd_copy_utf8(char *dst, size_t cap, const char *src) {
+    size_t n = strlen(src);
+    if (n >= cap) {
+        n = cap - 1;
+        while (n > 0 && ((unsigned char)src[n] & 0xC0) == 0x80) n--;
+    }
+    memcpy(dst, src, n);
+    dst[n] = 0;
+}
+
 /* A number, or null when not finite (JSON has no infinities). */
 static json_t *sd_num(double x) { return isfinite(x) ? json_real(x) : json_null(); }
 
@@ -121,7 +132,7 @@ static void sd_read_sim(sd_job *j) {
     j->ncells = st_sim_ncells(j->sim);
     j->finished = st_sim_finished(j->sim);
     const char *ph = st_sim_phase_name(j->sim);
-    snprintf(j->phase, sizeof j->phase, "%s", ph ? ph : "");
+    sd_copy_utf8(j->phase, sizeof j->phase, ph ? ph : "");
 }
 
 /* Swap in a new statistics text. mu held. */
@@ -171,7 +182,7 @@ static void sd_stop(sd_job *j, sd_state st, const char *msg) {
         j->rate = (double)(j->steps - j->run_s0) / (now - j->run_t0); /* A run shorter than one window. */
     j->state = st;
     j->pause_req = 0;
-    if (msg) snprintf(j->message, sizeof j->message, "%s", msg);
+    if (msg) sd_copy_utf8(j->message, sizeof j->message, msg);
     if (st == SD_FINISHED || st == SD_PAUSED) {
         if (sd_target_reached(j) || st == SD_FINISHED) j->target_steps = -1, j->target_t = NAN;
     }
@@ -246,7 +257,7 @@ static void *sd_job_main(void *arg) {
         }
         if (rc != ST_OK) {
             char msg[sizeof j->message];
-            snprintf(msg, sizeof msg, "%s", err.message[0] ? err.message : st_status_name(rc));
+            sd_copy_utf8(msg, sizeof msg, err.message[0] ? err.message : st_status_name(rc));
             sd_stop(j, rc == ST_ERR_UNSTABLE ? SD_UNSTABLE : SD_FAILED, msg);
         } else if (done == 0 && !j->finished) {
             sd_stop(j, SD_FAILED, "the core made no progress (st_sim_step did 0 steps before the end of protocol)");
@@ -286,11 +297,11 @@ sd_job *sd_job_create(st_sim *sim, const char *label, const char *origin, const 
     j->target_steps = -1;
     j->target_t = NAN;
     j->refs = 2;             /* The registry's and the caller's. */
-    snprintf(j->label, sizeof j->label, "%s", label ? label : "");
-    snprintf(j->origin, sizeof j->origin, "%s", origin ? origin : "");
+    sd_copy_utf8(j->label, sizeof j->label, label ? label : "");
+    sd_copy_utf8(j->origin, sizeof j->origin, origin ? origin : "");
     json_t *scene = st_sim_scene_json(sim);
     const char *name = json_string_value(json_object_get(scene, "name"));
-    snprintf(j->scene_name, sizeof j->scene_name, "%s", name ? name : "");
+    sd_copy_utf8(j->scene_name, sizeof j->scene_name, name ? name : "");
     json_decref(scene);
     j->seed = st_sim_seed(sim);
     j->dt = st_sim_dt(sim);
@@ -581,8 +592,10 @@ static json_t *sd_job_json_locked(sd_job *j) {
     } else if (j->state == SD_RUNNING || j->state == SD_PAUSED) {
         target_t = j->end_t;
     }
-    if (remaining < 0 && isfinite(target_t) && j->dt > 0)
-        remaining = (long)ceil((target_t - j->t) / j->dt - 1e-6);
+    if (remaining < 0 && isfinite(target_t) && j->dt > 0) {
+        double n = ceil((target_t - j->t) / j->dt - 1e-6);
+        if (n < 1e15) remaining = (long)n; /* Beyond that: unknown (null). */
+    }
     if (remaining < 0 && isfinite(target_t)) remaining = 0;
     double rate = j->rate, now = sd_now();
     if (j->state == SD_RUNNING && j->rate_t0 == j->run_t0 && now - j->run_t0 > 0.02)

@@ -58,8 +58,7 @@ static json_t *sd_responses(const sd_route *rt) {
         snprintf(pat, sizeof pat, " %s ", e->code);
         char list[512];
         snprintf(list, sizeof list, " %s ", rt->errors);
-        if (!strstr(list, pat) && e->status != 405) continue;
-        if (e->status == 405) continue;
+        if (!strstr(list, pat)) continue;
         snprintf(st, sizeof st, "%d", e->status);
         json_t *r = json_object_get(resp, st);
         char line[600];
