@@ -26,7 +26,9 @@ static void sd_usage(FILE *f) {
             "  --state-dir DIR      write snapshots there as SID.json and load them at start; on\n"
             "                       SIGINT/SIGTERM every job is saved there as a snapshot too\n"
             "  --token T            require \"Authorization: Bearer T\" on every route but GET /health\n"
-            "                       and the static files (default: $STRATUM_TOKEN if set, else none)\n"
+            "                       and the static files (default: none)\n"
+            "  --token-file FILE    the same, the token read from the first line of FILE (keeps it\n"
+            "                       out of the process list)\n"
             "  --max-jobs N         jobs alive at once; more get 429 too_many_jobs (default 32)\n"
             "  --web DIR            dashboard files served at / (default ./web)\n"
             "  --max-body BYTES     largest request body; larger get 413 too_large (default 16777216)\n"
@@ -147,16 +149,16 @@ int main(int argc, char **argv) {
     sd_cfg.max_conns = 128;
     sd_cfg.timeout_s = 60;
     const char *web = NULL, *demo = NULL;
-    const char *env_token = getenv("STRATUM_TOKEN");
-    if (env_token && *env_token) sd_cfg.token = env_token;
+    static char token_buf[512];
 
-    enum { O_BIND = 1, O_PORT, O_STATE, O_TOKEN, O_MAXJOBS, O_WEB, O_MAXBODY, O_MAXCONN, O_TIMEOUT, O_CORS,
+    enum { O_BIND = 1, O_PORT, O_STATE, O_TOKEN, O_TOKENFILE, O_MAXJOBS, O_WEB, O_MAXBODY, O_MAXCONN, O_TIMEOUT, O_CORS,
            O_DEMO, O_VERBOSE, O_VERSION, O_HELP };
     static const struct option opts[] = {
         {"bind", required_argument, NULL, O_BIND},
         {"port", required_argument, NULL, O_PORT},
         {"state-dir", required_argument, NULL, O_STATE},
         {"token", required_argument, NULL, O_TOKEN},
+        {"token-file", required_argument, NULL, O_TOKENFILE},
         {"max-jobs", required_argument, NULL, O_MAXJOBS},
         {"web", required_argument, NULL, O_WEB},
         {"max-body", required_argument, NULL, O_MAXBODY},
@@ -182,6 +184,22 @@ int main(int argc, char **argv) {
         case O_PORT: sd_cfg.port = (int)sd_arg_num("--port", optarg, 0, 65535); break;
         case O_STATE: sd_cfg.state_dir = optarg; break;
         case O_TOKEN: sd_cfg.token = *optarg ? optarg : NULL; break;
+        case O_TOKENFILE: {
+            FILE *f = fopen(optarg, "r");
+            if (!f || !fgets(token_buf, sizeof token_buf, f)) {
+                fprintf(stderr, "stratumd: --token-file %s: %s\n", optarg, f ? "empty" : strerror(errno));
+                if (f) fclose(f);
+                return 2;
+            }
+            fclose(f);
+            token_buf[strcspn(token_buf, "\r\n")] = 0;
+            if (!token_buf[0]) {
+                fprintf(stderr, "stratumd: --token-file %s: the first line is empty\n", optarg);
+                return 2;
+            }
+            sd_cfg.token = token_buf;
+            break;
+        }
         case O_MAXJOBS: sd_cfg.max_jobs = (int)sd_arg_num("--max-jobs", optarg, 1, 100000); break;
         case O_WEB: web = optarg; break;
         case O_MAXBODY: sd_cfg.max_body = (size_t)sd_arg_num("--max-body", optarg, 64, 1ll << 32); break;

@@ -49,7 +49,6 @@ class Daemon:
             cmd += ["--token", token]
         cmd += list(args)
         env = dict(os.environ)
-        env.pop("STRATUM_TOKEN", None)
         self.err = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.err, env=env)
         self.base = f"http://127.0.0.1:{self.port}"
@@ -647,6 +646,17 @@ class TestToken(unittest.TestCase):
     @classmethod
     def tearDownClass(cls):
         cls.d.stop()
+
+    def test_token_file(self):
+        with tempfile.NamedTemporaryFile("w", suffix=".token") as f:
+            f.write("fromfile\n")
+            f.flush()
+            d = Daemon("--token-file", f.name)
+            try:
+                self.assertEqual(d.raw("GET", "/jobs", headers={"Authorization": "Bearer fromfile"})[0], 200)
+                self.assertEqual(d.raw("GET", "/jobs", headers={"Authorization": "Bearer s3cret"})[0], 401)
+            finally:
+                d.stop()
 
     def test_health_is_public(self):
         st, _, _ = self.d.raw("GET", "/health", headers={"Authorization": ""})
