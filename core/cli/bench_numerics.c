@@ -1,9 +1,102 @@
-/* bench_numerics.c -- `stratum bench numerics`: the work-precision report. */
+/* bench_numerics.c -- `stratum bench numerics [--json] [--csv FILE] [--quick]
+ * [--scene SCENE] [--hours H] [--seeds N] [--no-bias]`: the work-precision
+ * report (core/numbench.c) as a table on stdout, JSON, and CSV. */
+#include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
 
 #include "cli.h"
 
+static double num(json_t *o, const char *k) {
+    json_t *v = json_object_get(o, k);
+    return json_is_number(v) ? json_number_value(v) : NAN;
+}
+
 int cli_bench_numerics(int argc, char **argv) {
-    fprintf(stderr, "stratum: bench numerics is not built yet\n");
-    return 1;
+    int as_json = 0, quick = 0, bias = 1;
+    const char *csv = NULL, *scene_arg = NULL;
+    json_t *opt = json_object();
+    for (int i = 0; i < argc; i++) {
+        const char *a = argv[i];
+        if (!strcmp(a, "--json")) as_json = 1;
+        else if (!strcmp(a, "--quick")) quick = 1;
+        else if (!strcmp(a, "--no-bias")) bias = 0;
+        else if (!strcmp(a, "--csv") && i + 1 < argc) csv = argv[++i];
+        else if (!strcmp(a, "--scene") && i + 1 < argc) scene_arg = argv[++i];
+        else if (!strcmp(a, "--hours") && i + 1 < argc) json_object_set_new(opt, "hours", json_real(atof(argv[++i])));
+        else if (!strcmp(a, "--seeds") && i + 1 < argc) json_object_set_new(opt, "seeds", json_integer(atoi(argv[++i])));
+        else {
+            fprintf(stderr, "usage: stratum bench numerics [--json] [--csv FILE] [--quick] [--scene SCENE] [--hours H]\n"
+                            "                              [--seeds N] [--no-bias]\n");
+            json_decref(opt);
+            return 2;
+        }
+    }
+    json_object_set_new(opt, "quick", json_boolean(quick));
+    json_object_set_new(opt, "bias", json_boolean(bias));
+    st_error err = {0};
+    json_t *scene = NULL;
+    if (scene_arg && !(scene = cli_load_scene(scene_arg, &err))) return cli_fail("scene", &err);
+    fprintf(stderr, "stratum: bench numerics%s: running (a few minutes)...\n", quick ? " --quick" : "");
+    json_t *r = st_bench_numerics(scene, opt, &err);
+    json_decref(scene);
+    json_decref(opt);
+    if (!r) return cli_fail("bench numerics", &err);
+    FILE *cf = csv ? fopen(csv, "w") : NULL;
+    if (csv && !cf) {
+        perror(csv);
+        json_decref(r);
+        return 1;
+    }
+    if (cf) fprintf(cf, "case,method,dt,tol,wall_s,evals,accepted,rejected,rms,max,order,status\n");
+    size_t i, k;
+    json_t *c, *row;
+    json_array_foreach(json_object_get(r, "cases"), i, c) {
+        const char *cn = json_string_value(json_object_get(c, "name"));
+        json_t *ref = json_object_get(c, "reference");
+        if (!as_json) {
+            printf("\n== case %s: %g h, event step %.6g h; reference %s tol %g (%lld evaluations, %.2f s)\n", cn,
+                   num(c, "hours"), num(c, "event_dt"), json_string_value(json_object_get(ref, "method")), num(ref, "tol"),
+                   (long long)json_integer_value(json_object_get(ref, "evals")), num(ref, "wall_s"));
+            printf("%-7s %10s %8s %8s %7s %7s %6s %10s %10s %6s %s\n", "method", "dt(h)", "tol", "wall(s)", "evals",
+                   "accept", "reject", "rms(CD)", "max(CD)", "order", "status");
+        }
+        json_array_foreach(json_object_get(c, "runs"), k, row) {
+            const char *m = json_string_value(json_object_get(row, "method"));
+            const char *st = json_string_value(json_object_get(row, "status"));
+            long long ev = json_integer_value(json_object_get(row, "evals")),
+                      ac = json_integer_value(json_object_get(row, "accepted")),
+                      rj = json_integer_value(json_object_get(row, "rejected"));
+            if (!as_json)
+                printf("%-7s %10.6g %8.3g %8.3f %7lld %7lld %6lld %10.3e %10.3e %6.2f %s\n", m, num(row, "dt"),
+                       num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
+                       num(row, "order"), st);
+            if (cf)
+                fprintf(cf, "%s,%s,%.10g,%.3g,%.6g,%lld,%lld,%lld,%.6e,%.6e,%.4g,%s\n", cn, m, num(row, "dt"),
+                        num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
+                        num(row, "order"), st);
+        }
+        json_t *at = json_object_get(c, "at_rms_1e-4");
+        if (!as_json)
+            printf("at RMS 1e-4 CD: best %s, %.1fx faster than euler in wall time (%.1fx in force evaluations)\n",
+                   json_string_value(json_object_get(at, "best")), num(at, "speedup_wall"), num(at, "speedup_evals"));
+    }
+    json_t *b = json_object_get(r, "dt_bias");
+    if (b && !as_json) {
+        printf("\n== dt bias of the headline statistic: %s; %lld seeds\n",
+               json_string_value(json_object_get(b, "protocol")), (long long)json_integer_value(json_object_get(b, "seeds")));
+        printf("%10s %10s %8s %8s %8s %8s\n", "dt(h)", "mean", "ci95", "sd", "unstable", "wall(s)");
+        json_array_foreach(json_object_get(b, "rows"), k, row)
+            printf("  1/%-6.0f %10.3f %8.3f %8.3f %8lld %8.2f\n", 1 / num(row, "dt"), num(row, "mean"), num(row, "ci95"),
+                   num(row, "sd"), (long long)json_integer_value(json_object_get(row, "unstable")), num(row, "wall_s"));
+    }
+    if (as_json) {
+        char *s = json_dumps(r, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
+        puts(s);
+        free(s);
+    }
+    if (cf) fclose(cf);
+    json_decref(r);
+    return 0;
 }
