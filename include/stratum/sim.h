@@ -134,6 +134,17 @@ json_t *st_sim_cells_json(const st_sim *sim);
 /* Snapshot document: everything needed to continue bit-identically. */
 json_t *st_sim_snapshot(const st_sim *sim);
 
+/* ===== Numerics: the work-precision report ============================ */
+
+/* Run the work-precision report of NUMERICS.md (docs/numerics.md): every
+ * integrator over a range of dt / tolerances against a tight reference, on the
+ * events-off and the membrane cases (or, when scene_or_null is a preset name
+ * or scene object, on that scene alone), plus the dt bias of the headline
+ * statistic. options (may be NULL): {"quick": bool, "hours": 2, "seeds": 8,
+ * "bias_hours": 12, "bias": bool}. Takes seconds to minutes (quick: ~1 min);
+ * returns a new JSON report or NULL with *err set. */
+json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err);
+
 #ifdef __cplusplus
 }
 #endif
