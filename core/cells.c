@@ -24,7 +24,7 @@ st_status st_cells_reserve(st_sim *s, int cap) {
         grow((void **)&s->anchor, 2 * sizeof(double), cap) || grow((void **)&s->type, 1, cap) ||
         grow((void **)&s->attached, 1, cap) || grow((void **)&s->sib, sizeof(int), cap) ||
         grow((void **)&s->id, sizeof(long long), cap) || grow((void **)&s->bin_cells, sizeof(int), cap) ||
-        grow((void **)&s->cell_bin, sizeof(int), cap))
+        grow((void **)&s->cell_bin, sizeof(int), cap) || grow((void **)&s->released, sizeof(int), cap))
         return ST_ERR_NOMEM;
     /* Velocities of new cells read as zero until computed. */
     memset(s->vel + 3 * (size_t)s->cap, 0, 3 * sizeof(double) * (size_t)(cap - s->cap));
@@ -109,8 +109,9 @@ static st_status init_grid(st_sim *s, json_t *g, st_error *err) {
         num_field(g, "dz", &dz, 0, 1e4, "cells.grid", err, 0) ||
         num_field(g, "jitter", &jitter, 0, 10, "cells.grid", err, 0))
         return err->code;
-    if (nx != floor(nx) || ny != floor(ny) || nz != floor(nz))
-        return st_error_set(err, ST_ERR_INVALID, "cells.grid", "'cells.grid' nx, ny, nz must be integers");
+    if (nx != floor(nx)) return st_error_set(err, ST_ERR_INVALID, "cells.grid.nx", "'cells.grid.nx' must be an integer");
+    if (ny != floor(ny)) return st_error_set(err, ST_ERR_INVALID, "cells.grid.ny", "'cells.grid.ny' must be an integer");
+    if (nz != floor(nz)) return st_error_set(err, ST_ERR_INVALID, "cells.grid.nz", "'cells.grid.nz' must be an integer");
     if (parse_type(json_object_get(g, "type"), &type))
         return st_error_set(err, ST_ERR_INVALID, "cells.grid.type", "'cells.grid.type' must be \"prolif\" or \"diff\"");
     double total = nx * ny * nz;
@@ -155,6 +156,12 @@ static st_status init_list(st_sim *s, json_t *list, st_error *err) {
     long long maxid = -1;
     json_t *c;
     size_t idx;
+    /* Cells without an id are numbered after the largest explicit one. */
+    json_array_foreach(list, idx, c) {
+        json_t *v = json_object_get(c, "id");
+        if (json_is_integer(v) && json_integer_value(v) > maxid) maxid = json_integer_value(v);
+    }
+    s->next_id = maxid + 1;
     json_array_foreach(list, idx, c) {
         char path[64];
         snprintf(path, sizeof path, "cells.list[%zu]", idx);
@@ -236,7 +243,7 @@ static st_status init_list(st_sim *s, json_t *list, st_error *err) {
     }
     free(ix);
     if (rc) return rc;
-    s->next_id = maxid + 1;
+    s->next_id = maxid + 1; /* over the final ids */
     return ST_OK;
 }
 

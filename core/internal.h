@@ -107,7 +107,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
-#define ST_NL_KCOLS 8      /* doubles per candidate in the kernel's scratch */
+#define ST_NL_KCOLS 5      /* doubles per candidate in the kernel scratch: dx, dy, dz, g, 1/d */
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
 
 typedef struct st_nlist {
@@ -122,7 +122,6 @@ typedef struct st_nlist {
     int nbx, nby, nbz, bins_cap;
     int *bin_start, *bin_cells, *cell_bin; /* the build's cell list */
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
-    int *kidx;               /* kernel scratch: 2 x kcap ints */
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */
     double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */
@@ -155,6 +154,8 @@ struct st_sim {
     uint8_t *type;           /* 0 prolif, 1 diff */
     uint8_t *attached;
     int *sib;                /* index of the dividing-pair sibling, or -1 */
+    int *released;           /* scratch: daughters released this step (cap) */
+    int nreleased;
     long long *id;
     long long next_id;
 

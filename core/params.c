@@ -310,7 +310,9 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
         if (rc) break;
         json_t *nm = json_object_get(e, "name"), *hr = json_object_get(e, "hours"), *set = json_object_get(e, "set");
         if (nm && !json_is_string(nm)) {
-            rc = st_error_set(err, ST_ERR_INVALID, pre, "'%s.name' must be a string", pre);
+            char f[96];
+            snprintf(f, sizeof f, "%s.name", pre);
+            rc = st_error_set(err, ST_ERR_INVALID, f, "'%s' must be a string", f);
             break;
         }
         snprintf(ph[i].name, sizeof ph[i].name, "%s", nm ? json_string_value(nm) : "phase");
@@ -355,7 +357,17 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
             /* Name the field as the user wrote it; a phase's override is the likely culprit. */
             char f[256];
             snprintf(f, sizeof f, "%s", e3.field);
-            if (set && json_object_get(set, e3.field)) snprintf(f, sizeof f, "%s.set.%s", pre, e3.field);
+            /* Name the field as the phase wrote it when one of its overrides
+             * is the field or an object containing it. */
+            const char *sk;
+            json_t *sv;
+            if (set) json_object_foreach(set, sk, sv) {
+                size_t kl = strlen(sk);
+                if (!strncmp(e3.field, sk, kl) && (e3.field[kl] == 0 || e3.field[kl] == '.')) {
+                    snprintf(f, sizeof f, "%s.set.%s", pre, e3.field);
+                    break;
+                }
+            }
             rc = st_error_set(err, e3.code, f, "%s", e3.message);
             break;
         }
@@ -382,7 +394,7 @@ st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error 
     char *tok = buf;
     for (;;) {
         char *dot = strchr(tok, '.');
-        if (!*tok) return st_error_set(err, ST_ERR_INVALID, path, "bad path '%s'", path);
+        if (!*tok || *tok == '.') return st_error_set(err, ST_ERR_INVALID, path, "bad path '%s' (empty segment)", path);
         if (!dot) break;
         *dot = 0;
         json_t *next = json_object_get(obj, tok);

@@ -148,16 +148,30 @@ static void slough(st_sim *s) {
     }
 }
 
+/* Before anything of the step is applied: would its divisions, after its
+ * sloughing, take the population past limits.max_cells? */
+static st_status check_max_cells(st_sim *s, st_error *err) {
+    const st_params *p = s->P;
+    double h = p->has_slough ? p->slough_height : INFINITY;
+    long after = 0, ready = 0;
+    for (int i = 0; i < s->n; i++) {
+        if (s->pos[3 * i + 2] > h) continue;
+        after++;
+        if (s->type[i] == 0 && s->age[i] >= st_cycle_length(p, s->g1[i])) ready++;
+    }
+    if (!ready || after + ready <= p->max_cells) return ST_OK;
+    return st_error_set(err, ST_ERR_MAX_CELLS, "limits.max_cells",
+                        "at t = %.6g h (step %ld), %ld divisions would take %ld cells past limits.max_cells = %d; "
+                        "the state is kept as it was before this step",
+                        s->t, s->steps, ready, after, p->max_cells);
+}
+
 static st_status divide(st_sim *s, st_error *err) {
     const st_params *p = s->P;
     int n0 = s->n, ready = 0;
     for (int i = 0; i < n0; i++)
         if (s->type[i] == 0 && s->age[i] >= st_cycle_length(p, s->g1[i])) ready++;
     if (!ready) return ST_OK;
-    if ((long)n0 + ready > p->max_cells)
-        return st_error_set(err, ST_ERR_MAX_CELLS, "limits.max_cells",
-                            "at t = %.6g h (step %ld), %d divisions would take %d cells past limits.max_cells = %d",
-                            s->t, s->steps, ready, n0, p->max_cells);
     if (n0 + ready > s->cap) {
         int cap = s->cap;
         while (cap < n0 + ready) cap *= 2;
@@ -193,18 +207,21 @@ static st_status divide(st_sim *s, st_error *err) {
     return ST_OK;
 }
 
-static st_status release_pairs(st_sim *s, double dt) {
+/* Pairs whose M phase ends within this step are released now (l = 1 for the
+ * step); their daughters' heights are recorded at the step's end, when the
+ * age has crossed M. */
+static void release_pairs(st_sim *s, double dt) {
     double m = s->P->m;
+    s->nreleased = 0;
     for (int i = 0; i < s->n; i++) {
         int j = s->sib[i];
         if (j < 0 || s->type[i] != 1) continue;
         if (s->age[i] + dt >= m - T_EPS) {
             s->sib[i] = -1;
             s->sib[j] = -1;
-            if (st_stats_record_height(s, s->pos[3 * i + 2])) return ST_ERR_NOMEM;
+            s->released[s->nreleased++] = i;
         }
     }
-    return ST_OK;
 }
 
 static void detach(st_sim *s) {
@@ -289,14 +306,19 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     double dt = p->dt;
     st_status rc;
     if (st_sim_finished(s)) return ST_OK;
+    if (p->has_cycle && (rc = check_max_cells(s, err))) return rc;
     if (p->has_slough) slough(s);
     if (p->has_cycle && (rc = divide(s, err))) return rc;
-    if (release_pairs(s, dt)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    release_pairs(s, dt);
     if (p->has_membrane) detach(s);
 
     rc = st_integrators[p->integrator]->step(s, dt, err);
-    if (rc) return rc;
-    if ((rc = guard(s, dt, err))) return rc;
+    if (!rc) rc = guard(s, dt, err);
+    if (rc) { /* keep the state at t; the released daughters' heights are taken now */
+        for (int k = 0; k < s->nreleased; k++) st_stats_record_height(s, s->pos[3 * s->released[k] + 2]);
+        s->nreleased = 0;
+        return rc;
+    }
 
     /* Commit: the old positions stay in pnew for the pin. */
     double *old = s->pos;
@@ -309,6 +331,10 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
             if (s->type[i] == 0) s->pos[3 * i + 2] = old[3 * i + 2];
 
     for (int i = 0; i < s->n; i++) s->age[i] += dt;
+    for (int k = 0; k < s->nreleased; k++)
+        if (st_stats_record_height(s, s->pos[3 * s->released[k] + 2]))
+            return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    s->nreleased = 0;
     s->steps++;
     s->k_dt++;
     s->t = s->t_dt0 + (double)s->k_dt * dt;
