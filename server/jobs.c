@@ -337,6 +337,9 @@ sd_job *sd_job_create(st_sim *sim, const char *label, const char *origin, const 
         *code = "no_memory";
         goto fail;
     }
+    char tname[16];
+    snprintf(tname, sizeof tname, "job %.11s", j->id);
+    pthread_setname_np(j->thread, tname); /* Shown by top -H; bench/http_stats.sh finds job threads by it. */
     sd_next_id++;
     sd_reg[sd_nreg++] = j;
     pthread_mutex_unlock(&sd_reg_mu);
