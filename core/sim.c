@@ -286,7 +286,9 @@ static st_status guard(st_sim *s, double dt, st_error *err) {
     double lam = st_lambda_max(s, s->pos);
     double disp = sqrt(worst);
     double sug = isfinite(disp) && disp > 0 ? dt * 0.5 * s->P->movement_threshold / disp : dt / 10;
-    if (lam > 0 && 1.0 / lam < sug) sug = 1.0 / lam;
+    /* numerics: forward Euler is stable for dt < 2/rho(J) and the Gershgorin bound lam >= rho(J)
+     * (J is symmetric for the pair and membrane forces), so 1.9/lam is a safe suggestion. */
+    if (lam > 0 && 1.9 / lam < sug) sug = 1.9 / lam;
     if (isfinite(disp))
         return st_error_set(err, ST_ERR_UNSTABLE, "integrator.dt",
                             "unstable at t = %.6g h (step %ld): cell %lld would move %.4g CD in one step "
