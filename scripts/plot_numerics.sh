@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Plot the work-precision report: RMS error against wall time, log-log, one
+# panel per case. Needs gnuplot (Debian: apt-get install -y gnuplot-nox).
+#   build/stratum bench numerics --csv /tmp/numerics.csv
+#   scripts/plot_numerics.sh /tmp/numerics.csv docs/numerics.png
+set -eu
+csv=${1:-numerics.csv}; out=${2:-docs/numerics.png}
+tmp=$(mktemp -d)
+for c in events-off membrane; do
+  for m in euler bs23 sdirk2; do
+    awk -F, -v c=$c -v m=$m 'NR>1 && $1==c && $2==m && $12=="ok" && $9>0 {print $5, $9}' "$csv" > "$tmp/$c-$m.dat"
+  done
+done
+gnuplot <<GP
+set terminal pngcairo size 1100,460 font "sans,10"
+set output "$out"
+set multiplot layout 1,2
+set logscale xy
+set grid
+set xlabel "wall time (s)"
+set ylabel "RMS position error at 2 h (CD)"
+set key bottom left
+set format y "10^{%L}"
+set title "events-off (packed tissue, 1352 cells, 2 h)"
+plot "$tmp/events-off-euler.dat" w lp pt 7 t "euler (dt 1/30..1/960)", \
+     "$tmp/events-off-bs23.dat" w lp pt 5 t "bs23 (tol 1e-2..1e-6)", \
+     "$tmp/events-off-sdirk2.dat" w lp pt 9 t "sdirk2 (tol 3e-2..1e-5)", 1e-4 w l dt 2 lc rgb "gray" t "1e-4 CD"
+set title "membrane projection on (events every 1/120 h)"
+plot "$tmp/membrane-euler.dat" w lp pt 7 t "euler (dt 1/120..1/960)", \
+     "$tmp/membrane-bs23.dat" w lp pt 5 t "bs23", \
+     "$tmp/membrane-sdirk2.dat" w lp pt 9 t "sdirk2", 1e-4 w l dt 2 lc rgb "gray" t "1e-4 CD"
+unset multiplot
+GP
+rm -rf "$tmp"
+echo "wrote $out"
