@@ -58,3 +58,13 @@ check: $(B)/libstratum.a
 
 clean:
 	rm -rf $(B)
+
+# Performance (docs/performance.md): the force kernel is vectorised by the
+# compiler. These flags change no result bit: -fno-math-errno and
+# -fno-trapping-math only let it if-convert and vectorise sqrt, division and
+# selects (errno and FP exception flags are never read); -ffp-contract=off
+# keeps a*b+c two roundings on every -march, so an x86-64-v2 and a v3 build of
+# forces.c give the same forces. KERNEL_ARCH picks the vector width.
+KERNEL_ARCH  ?=
+KERNEL_FLAGS ?= -fno-math-errno -fno-trapping-math -ffp-contract=off $(KERNEL_ARCH)
+$(B)/core/forces.o: CFLAGS += $(KERNEL_FLAGS)

@@ -6,6 +6,7 @@
  * for identical states). Membrane adhesion and the rotational force loop only
  * over the cells they concern, and only when the scene names them. */
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -224,6 +225,204 @@ static void ctx_init(const st_sim *s, pctx *c) {
     c->ld = p->spring_length;
 }
 
+/* ----- fast exp and log for the kernel ---------------------------------------
+ *
+ * Branch-free, table-free and written with plain integer and double
+ * arithmetic, so the compiler vectorises the kernel loop around them with any
+ * instruction set (no libm call, no -ffast-math). Both are within ~1 ulp of
+ * glibc's (tests/unit/test_perf_equiv.c checks 1e-15 relative over their
+ * ranges); the results depend only on IEEE double arithmetic, hence are the
+ * same for every build that compiles this file with -ffp-contract=off. */
+
+static inline double bits_to_d(uint64_t u) {
+    double x;
+    memcpy(&x, &u, sizeof x);
+    return x;
+}
+static inline uint64_t d_to_bits(double x) {
+    uint64_t u;
+    memcpy(&u, &x, sizeof u);
+    return u;
+}
+
+#define SHIFTER 0x1.8p52 /* adding it rounds to an integer held in the low bits */
+#define LN2_HI 6.93147180369123816490e-01
+#define LN2_LO 1.90821492927058770002e-10
+
+/* exp(x); 0 below -708 (glibc gives subnormals down to -745: a difference
+ * below 1e-307 absolute); NaN in, NaN out. */
+static inline double fast_exp(double x) {
+    double xc = x < -708.0 ? -708.0 : (x > 709.0 ? 709.0 : x);
+    double t = xc * 1.4426950408889634074 + SHIFTER;
+    double kf = t - SHIFTER;
+    double r = (xc - kf * LN2_HI) - kf * LN2_LO; /* |r| <= 0.3466 */
+    /* Taylor to r^13 (truncation < 4e-18), by Estrin's scheme: a short
+     * dependency chain, so the vectorised loop is not latency bound. */
+    double r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
+    double a0 = 1.0 + r, a1 = 0.5 + r * (1.0 / 6.0), a2 = 1.0 / 24.0 + r * (1.0 / 120.0),
+           a3 = 1.0 / 720.0 + r * (1.0 / 5040.0), a4 = 1.0 / 40320.0 + r * (1.0 / 362880.0),
+           a5 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0), a6 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
+    double b0 = a0 + r2 * a1, b1 = a2 + r2 * a3, b2 = a4 + r2 * a5;
+    double p = (b0 + r4 * b1) + r8 * (b2 + r4 * a6);
+    /* 2^k from the low bits of t: k = bits(t) - bits(SHIFTER). */
+    uint64_t k = d_to_bits(t) - 0x4338000000000000ULL;
+    double sc = bits_to_d((k + 1023) << 52);
+    double res = p * sc;
+    return x < -708.0 ? 0.0 : res;
+}
+
+/* log(x) for x > 0 (fdlibm's e_log.c, branch-free); subnormals scaled. */
+static inline double fast_log(double x) {
+    int sub = x < 0x1p-1022;
+    double xs = sub ? x * 0x1p54 : x;
+    uint64_t u = d_to_bits(xs);
+    uint64_t e = (u >> 52) - 1023 - (sub ? 54 : 0); /* unbiased exponent, two's complement */
+    double m = bits_to_d((u & 0x000fffffffffffffULL) | 0x3ff0000000000000ULL); /* [1, 2) */
+    int big = m > 1.41421356237309504880;
+    m = big ? 0.5 * m : m;
+    e += big ? 1 : 0;
+    double dk = bits_to_d(0x4338000000000000ULL + e) - SHIFTER; /* (double)e */
+    double f = m - 1.0, hfsq = 0.5 * f * f, sd = f / (2.0 + f), z = sd * sd, w = z * z;
+    double t1 = w * (3.999999999940941908e-01 + w * (2.222219843214978396e-01 + w * 1.531383769920937332e-01));
+    double t2 = z * (6.666666666666735130e-01 +
+                     w * (2.857142874366239149e-01 + w * (1.818357216161805012e-01 + w * 1.479819860511658591e-01)));
+    double R = t2 + t1;
+    return dk * LN2_HI - ((hfsq - (sd * (hfsq + R) + dk * LN2_LO)) - f);
+}
+
+/* ----- the pair kernel over the Verlet list ------------------------------------
+ *
+ * Rows are taken in blocks of ST_NL_BLOCK cells. For a block:
+ *  A. gather (scalar): r_j - r_i of every candidate, in list order;
+ *  B. law (vectorised, one clone per instruction set, chosen at load time):
+ *     minimum image, d, and repulsion and adhesion both evaluated and selected
+ *     by the sign of s; candidates beyond the cut-off get exactly zero;
+ *  C. scatter (scalar): row i's forces are summed in order into a register
+ *     and added to cell i; each is subtracted from cell j as it comes.
+ * Dividing pairs (rest length below 1) are masked out of B and added after
+ * all blocks by the plain pair() code. Everything is a function of the
+ * positions and the array order only (adding an exact zero never changes a
+ * sum that starts at +0), so the forces do not depend on when the list was
+ * built. The lanes of B are independent IEEE operations (no FMA contraction:
+ * -ffp-contract=off), so every clone gives the same bits. */
+
+typedef struct {
+    double w, d, hw, hd, rc2, k, lfloor, alpha, gamma, c, ec;
+    int rep, adh, paper;
+} lawp;
+
+typedef struct { long npairs, clamps, zero; } lawc;
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#define KERNEL_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define KERNEL_CLONES
+#endif
+
+KERNEL_CLONES
+static void law_block(long m, double *restrict DX, double *restrict DY, double *restrict DZ, double *restrict D2,
+                      double *restrict G, double *restrict INV, const lawp *restrict P) {
+    const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
+    const double kk = P->k, lfloor = P->lfloor, alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
+    const int rep = P->rep, adh = P->adh, paper = P->paper;
+    for (long k = 0; k < m; k++) {
+        double dx = DX[k], dy = DY[k], dz = DZ[k];
+        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+        double d2 = dx * dx + dy * dy + dz * dz;
+        double dd = sqrt(d2);
+        double inv = d2 == 0 ? 1.0 : 1.0 / dd;
+        double sep = dd - 1.0;  /* l = 1 here; dividing pairs are masked out */
+        double arg = 1.0 + sep; /* l_f = 1 */
+        arg = arg < lfloor ? lfloor : arg;
+        double gr = kk * fast_log(arg);
+        double b = paper ? sep : 2.0 * sep, bc = b + cc;
+        /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
+        double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
+        double ga = -alpha * (bc * e1 - cc * e2);
+        double g = sep < 0 ? (rep ? gr : 0.0) : (sep <= 1.0 && adh ? ga : 0.0);
+        /* Beyond the cut-off (or NaN) everything becomes an exact 0; complete
+         * overlap gets u = +e_z (from i to j > i, deterministically). */
+        int in = d2 < rc2;
+        G[k] = in ? g : 0.0;
+        INV[k] = inv;
+        D2[k] = d2;
+        DX[k] = in ? dx : 0.0;
+        DY[k] = in ? dy : 0.0;
+        DZ[k] = in ? (d2 == 0 ? 1.0 : dz) : 0.0;
+    }
+}
+
+static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
+    st_nlist *nl = &s->nl;
+    const long K = nl->kcap;
+    double *restrict DX = nl->kbuf, *restrict DY = DX + K, *restrict DZ = DY + K, *restrict D2 = DZ + K;
+    double *restrict G = D2 + K, *restrict INV = G + K;
+    const int *restrict start = nl->start, *restrict nbr = nl->nbr;
+    const int *restrict sib = s->sib;
+    const int n = s->n;
+    const double rc2 = c->rc2, lfloor = c->lfloor;
+    const double rare2 = 4.0 * lfloor * lfloor > 1e-300 ? 4.0 * lfloor * lfloor : 1e-300;
+    lawp P = {c->w, c->d, c->hw, c->hd, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
+    long npairs = 0, zero = 0, clamps = 0;
+    int nsib = 0;
+    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
+        int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
+        const long k0 = start[i0], m = start[i1] - k0;
+        const int *restrict row = nbr + k0;
+        /* A. gather r_j - r_i in list order. */
+        for (int i = i0; i < i1; i++) {
+            const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
+            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
+            for (long k = e0; k < e1; k++) {
+                const double *pj = pos + 3 * row[k];
+                DX[k] = pj[0] - xi;
+                DY[k] = pj[1] - yi;
+                DZ[k] = pj[2] - zi;
+            }
+            int sj = sib[i];
+            if (sj > i) { /* the dividing pair goes through pair() below: mask it */
+                nsib++;
+                for (long k = e0; k < e1; k++)
+                    if (row[k] == sj) DX[k] = DY[k] = DZ[k] = INFINITY;
+            }
+        }
+        /* B. the law, vectorised. */
+        law_block(m, DX, DY, DZ, D2, G, INV, &P);
+        /* C. scatter, and the counters. */
+        for (int i = i0; i < i1; i++) {
+            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
+            double fxi = 0, fyi = 0, fzi = 0;
+            for (long k = e0; k < e1; k++) {
+                double g = G[k], inv = INV[k], d2 = D2[k];
+                double fx = g * (DX[k] * inv), fy = g * (DY[k] * inv), fz = g * (DZ[k] * inv);
+                double *fj = f + 3 * row[k];
+                fxi += fx;
+                fyi += fy;
+                fzi += fz;
+                fj[0] -= fx;
+                fj[1] -= fy;
+                fj[2] -= fz;
+                npairs += !(d2 >= rc2); /* NaN counts, as in pair() */
+                if (__builtin_expect(d2 < rare2, 0)) {
+                    zero += d2 == 0;
+                    if (c->rep && 1.0 + (sqrt(d2) - 1.0) < lfloor) clamps++;
+                }
+            }
+            f[3 * i] += fxi;
+            f[3 * i + 1] += fyi;
+            f[3 * i + 2] += fzi;
+        }
+    }
+    c->npairs = npairs;
+    c->clamps = clamps;
+    c->zero = zero;
+    /* Dividing pairs, with their rest length, after everything else. */
+    if (nsib)
+        for (int i = 0; i < n; i++)
+            if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);
+}
+
 /* ----- membrane adhesion and rotation ------------------------------------- */
 
 static void membrane_forces(const st_sim *s, const double *pos, double *f) {
@@ -290,7 +489,11 @@ void st_rhs(st_sim *s, const double *pos, double *vel) {
     if (p->has_repulsion || p->has_adhesion) {
         pctx c;
         ctx_init(s, &c);
-        if (bins_build(s, pos) == 0) pairs_loop(s, pos, vel, &c, 0);
+        double skin = s->nl.skin_set == 0 ? ST_NL_SKIN : s->nl.skin_set;
+        if (skin > 0 && (st_nlist_valid(s, pos) || st_nlist_build(s, pos, skin) == 0))
+            pairs_verlet(s, pos, vel, &c);
+        else if (bins_build(s, pos) == 0)
+            pairs_loop(s, pos, vel, &c, 0); /* the plain cell list (no list, or out of memory) */
         s->npairs = c.npairs;
         s->clamps += c.clamps;
         s->zero_dist += c.zero;

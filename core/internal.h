@@ -107,7 +107,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
-#define ST_NL_KCOLS 5      /* doubles per candidate in the kernel scratch: dx, dy, dz, g, 1/d */
+#define ST_NL_KCOLS 6      /* doubles per candidate in the kernel scratch: dx, dy, dz, d2, g, 1/d */
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
 
 typedef struct st_nlist {

@@ -13,7 +13,6 @@
  *   7. pinning of proliferative heights;
  *   8. ages and time advance; statistics are sampled; phases switch.
  * A failure in 2 or 5 returns before anything of that stage is committed. */
-#include <stdio.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -76,7 +75,6 @@ void st_sim_free(st_sim *s) {
     free(s->bin_start);
     free(s->bin_cells);
     free(s->cell_bin);
-    if (getenv("ST_NL_DEBUG")) fprintf(stderr, "nl builds %ld steps %ld\n", s->nl.builds, s->steps);
     st_nlist_free(&s->nl); /* perf: neighbour list (neighbours.c) */
     if (s->rng) gsl_rng_free(s->rng);
     if (s->integ_ws_free) s->integ_ws_free(s->integ_ws); /* numerics: integrator scratch */
