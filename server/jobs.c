@@ -19,6 +19,7 @@
  * time) and whenever the job stops. */
 #include <math.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -191,6 +192,10 @@ static void sd_stop(sd_job *j, sd_state st, const char *msg) {
 
 static void *sd_job_main(void *arg) {
     sd_job *j = arg;
+    /* CPU-bound: let HTTP threads that wake up preempt us, so the API answers
+     * promptly even when every core runs a job (same CPU share otherwise). */
+    struct sched_param sp = {.sched_priority = 0};
+    pthread_setschedparam(pthread_self(), SCHED_BATCH, &sp);
     sd_job_publish_now(j, j->sim);
     double next_pub = 0, pub_cost = 0;
     pthread_mutex_lock(&j->mu);
