@@ -127,6 +127,22 @@ typedef struct st_nlist {
     double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */
 } st_nlist;
 
+/* ===== Step checkpoint (sim.c) ============================================= */
+
+/* The cell state as it was before the first event of a step, taken only in
+ * steps that have an event, so that a failed step can be undone completely. */
+typedef struct st_checkpoint {
+    int taken;               /* 1 once this step's events started changing cells */
+    int cap, n;
+    double *pos, *vel, *age, *g1, *anchor;
+    uint8_t *type, *attached;
+    int *sib;
+    long long *id;
+    long long next_id;
+    long deaths_interval, deaths_total, births_total;
+    gsl_rng *rng;
+} st_checkpoint;
+
 /* ===== The simulation ==================================================== */
 
 struct st_sim {
@@ -172,6 +188,9 @@ struct st_sim {
 
     /* Random numbers. */
     gsl_rng *rng;
+
+    /* Undo record of the current step's events. */
+    st_checkpoint ck;
 
     /* Counters. */
     long npairs;             /* pairs within the cut-off, last evaluation */

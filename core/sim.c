@@ -12,7 +12,9 @@
  *   6. membrane projection with the jiggle (attaches cells);
  *   7. pinning of proliferative heights;
  *   8. ages and time advance; statistics are sampled; phases switch.
- * A failure in 2 or 5 returns before anything of that stage is committed. */
+ * A failure anywhere leaves the state exactly as it was before the step: the
+ * events' changes are undone from a checkpoint taken just before the first
+ * event of the step (only steps with events pay for it). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -46,6 +48,8 @@ void st_sim_wrap(st_sim *s, double *pos) {
     }
 }
 
+static void ck_free(st_checkpoint *c);
+
 static st_sim *sim_alloc(void) {
     st_sim *s = calloc(1, sizeof *s);
     if (!s) return NULL;
@@ -77,6 +81,7 @@ void st_sim_free(st_sim *s) {
     free(s->cell_bin);
     st_nlist_free(&s->nl); /* perf: neighbour list (neighbours.c) */
     if (s->rng) gsl_rng_free(s->rng);
+    ck_free(&s->ck);
     if (s->integ_ws_free) s->integ_ws_free(s->integ_ws); /* numerics: integrator scratch */
     st_stats_free(s);
     free(s);
@@ -131,12 +136,98 @@ fail:
     return NULL;
 }
 
+/* ----- checkpoint: undo a failed step ------------------------------------------- */
+
+static void ck_free(st_checkpoint *c) {
+    free(c->pos);
+    free(c->vel);
+    free(c->age);
+    free(c->g1);
+    free(c->anchor);
+    free(c->type);
+    free(c->attached);
+    free(c->sib);
+    free(c->id);
+    if (c->rng) gsl_rng_free(c->rng);
+    memset(c, 0, sizeof *c);
+}
+
+#define CK_GROW(f, k)                                                  \
+    do {                                                               \
+        void *q_ = realloc(c->f, sizeof *c->f * (k) * (size_t)cap);    \
+        if (!q_) return -1;                                            \
+        c->f = q_;                                                     \
+    } while (0)
+
+/* Save the cells before the first event of a step changes them. Called by
+ * each event just before its first change; a no-op once taken. */
+static int ck_take(st_sim *s) {
+    st_checkpoint *c = &s->ck;
+    if (c->taken) return 0;
+    if (c->cap < s->n || !c->rng) {
+        int cap = s->cap;
+        CK_GROW(pos, 3);
+        CK_GROW(vel, 3);
+        CK_GROW(age, 1);
+        CK_GROW(g1, 1);
+        CK_GROW(anchor, 2);
+        CK_GROW(type, 1);
+        CK_GROW(attached, 1);
+        CK_GROW(sib, 1);
+        CK_GROW(id, 1);
+        if (!c->rng && !(c->rng = gsl_rng_alloc(gsl_rng_mt19937))) return -1;
+        c->cap = cap;
+    }
+    size_t n = (size_t)s->n;
+    memcpy(c->pos, s->pos, 3 * n * sizeof(double));
+    memcpy(c->vel, s->vel, 3 * n * sizeof(double));
+    memcpy(c->age, s->age, n * sizeof(double));
+    memcpy(c->g1, s->g1, n * sizeof(double));
+    memcpy(c->anchor, s->anchor, 2 * n * sizeof(double));
+    memcpy(c->type, s->type, n);
+    memcpy(c->attached, s->attached, n);
+    memcpy(c->sib, s->sib, n * sizeof(int));
+    memcpy(c->id, s->id, n * sizeof(long long));
+    gsl_rng_memcpy(c->rng, s->rng);
+    c->n = s->n;
+    c->next_id = s->next_id;
+    c->deaths_interval = s->deaths_interval;
+    c->deaths_total = s->deaths_total;
+    c->births_total = s->births_total;
+    c->taken = 1;
+    return 0;
+}
+
+/* Put the cells back as they were before this step's events. */
+static void ck_restore(st_sim *s) {
+    st_checkpoint *c = &s->ck;
+    if (!c->taken) return;
+    size_t n = (size_t)c->n;
+    s->n = c->n;
+    memcpy(s->pos, c->pos, 3 * n * sizeof(double));
+    memcpy(s->vel, c->vel, 3 * n * sizeof(double));
+    memcpy(s->age, c->age, n * sizeof(double));
+    memcpy(s->g1, c->g1, n * sizeof(double));
+    memcpy(s->anchor, c->anchor, 2 * n * sizeof(double));
+    memcpy(s->type, c->type, n);
+    memcpy(s->attached, c->attached, n);
+    memcpy(s->sib, c->sib, n * sizeof(int));
+    memcpy(s->id, c->id, n * sizeof(long long));
+    gsl_rng_memcpy(s->rng, c->rng);
+    s->next_id = c->next_id;
+    s->deaths_interval = c->deaths_interval;
+    s->deaths_total = c->deaths_total;
+    s->births_total = c->births_total;
+    c->taken = 0;
+}
+
 /* ----- events ------------------------------------------------------------------ */
 
-static void slough(st_sim *s) {
+static int slough(st_sim *s) {
     double h = s->P->slough_height;
     for (int i = 0; i < s->n;) {
         if (s->pos[3 * i + 2] > h) {
+            if (ck_take(s)) return -1;
             st_cells_remove(s, i);
             s->deaths_interval++;
             s->deaths_total++;
@@ -144,6 +235,7 @@ static void slough(st_sim *s) {
             i++;
         }
     }
+    return 0;
 }
 
 /* Before anything of the step is applied: would its divisions, after its
@@ -170,6 +262,7 @@ static st_status divide(st_sim *s, st_error *err) {
     for (int i = 0; i < n0; i++)
         if (s->type[i] == 0 && s->age[i] >= st_cycle_length(p, s->g1[i])) ready++;
     if (!ready) return ST_OK;
+    if (ck_take(s)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     if (n0 + ready > s->cap) {
         int cap = s->cap;
         while (cap < n0 + ready) cap *= 2;
@@ -208,21 +301,23 @@ static st_status divide(st_sim *s, st_error *err) {
 /* Pairs whose M phase ends within this step are released now (l = 1 for the
  * step); their daughters' heights are recorded at the step's end, when the
  * age has crossed M. */
-static void release_pairs(st_sim *s, double dt) {
+static int release_pairs(st_sim *s, double dt) {
     double m = s->P->m;
     s->nreleased = 0;
     for (int i = 0; i < s->n; i++) {
         int j = s->sib[i];
         if (j < 0 || s->type[i] != 1) continue;
         if (s->age[i] + dt >= m - T_EPS) {
+            if (ck_take(s)) return -1;
             s->sib[i] = -1;
             s->sib[j] = -1;
             s->released[s->nreleased++] = i;
         }
     }
+    return 0;
 }
 
-static void detach(st_sim *s) {
+static int detach(st_sim *s) {
     const st_params *p = s->P;
     double lim = p->detach;
     for (int i = 0; i < s->n; i++) {
@@ -239,8 +334,12 @@ static void detach(st_sim *s) {
         } else {
             da = r[2];
         }
-        if (da >= lim) s->attached[i] = 0;
+        if (da >= lim) {
+            if (ck_take(s)) return -1;
+            s->attached[i] = 0;
+        }
     }
+    return 0;
 }
 
 static void project_membrane(st_sim *s) {
@@ -307,15 +406,20 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     st_status rc;
     if (st_sim_finished(s)) return ST_OK;
     if (p->has_cycle && (rc = check_max_cells(s, err))) return rc;
-    if (p->has_slough) slough(s);
-    if (p->has_cycle && (rc = divide(s, err))) return rc;
-    release_pairs(s, dt);
-    if (p->has_membrane) detach(s);
+    s->ck.taken = 0;
+    s->nreleased = 0;
+    double integ_h = s->integ_h;
+    if ((p->has_slough && slough(s)) || (p->has_cycle && divide(s, err)) || release_pairs(s, dt) ||
+        (p->has_membrane && detach(s))) {
+        ck_restore(s);
+        return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
+    }
 
     rc = st_integrators[p->integrator]->step(s, dt, err);
     if (!rc) rc = guard(s, dt, err);
-    if (rc) { /* keep the state at t; the released daughters' heights are taken now */
-        for (int k = 0; k < s->nreleased; k++) st_stats_record_height(s, s->pos[3 * s->released[k] + 2]);
+    if (rc) { /* undo the step's events: the state is exactly the one before the step */
+        ck_restore(s);
+        s->integ_h = integ_h;
         s->nreleased = 0;
         return rc;
     }

@@ -91,10 +91,8 @@ void st_sim_free(st_sim *sim);
 
 /* Advance by up to nsteps event steps (each of the scene's dt). Stops early
  * (returning ST_OK) at the end of the protocol. On an error the state is the
- * last good state and *err says why: for ST_ERR_MAX_CELLS the state before
- * the failing step; for ST_ERR_UNSTABLE the state at the same time t with
- * that step's start-of-step events (slough, division, pair release,
- * detachment) applied, which are instantaneous events at t.
+ * last good state, exactly as before the failing step (its events undone),
+ * and *err says why.
  * *done (may be NULL) receives the number of steps completed. */
 st_status st_sim_step(st_sim *sim, long nsteps, long *done, st_error *err);
 /* Advance until simulated time >= t_end (hours) or the protocol ends. */
