@@ -243,6 +243,10 @@ int main(int argc, char **argv) {
     printf("stratumd %s listening on http://%s:%d/ (web: %s; state-dir: %s; token: %s; max jobs: %d)\n", ST_VERSION,
            host, port, sd_cfg.have_web ? sd_cfg.web_dir : "none", sd_cfg.state_dir ? sd_cfg.state_dir : "none",
            sd_cfg.token ? "required" : "none", sd_cfg.max_jobs);
+    if (!sd_cfg.token && strcmp(sd_cfg.bind, "127.0.0.1") != 0 && strcmp(sd_cfg.bind, "::1") != 0 &&
+        strcmp(sd_cfg.bind, "localhost") != 0)
+        fprintf(stderr, "stratumd: warning: listening on %s without --token: anyone who can reach it can run jobs\n",
+                sd_cfg.bind);
     if (demo) sd_start_demo(demo);
     printf("stratumd: dashboard: http://%s:%d/   try: curl -s %shttp://%s:%d/jobs\n", host, port,
            sd_cfg.token ? "-H \"Authorization: Bearer $STRATUM_TOKEN\" " : "", host, port);
