@@ -6,10 +6,16 @@
 set -eu
 want="gcc make pkg-config libgsl-dev libjansson-dev libmicrohttpd-dev"
 if [ "${1:-build}" = test ]; then
-  want="$want python3 curl nodejs npm chromium wrk"
+  want="$want python3 curl nodejs npm chromium wrk libopenmpi-dev openmpi-bin"
 fi
 missing=""
 for p in $want; do
+  # A tool that is already on PATH counts (e.g. npm bundled with another nodejs build).
+  case $p in
+    nodejs) command -v node >/dev/null 2>&1 && continue ;;
+    npm|curl|wrk|python3) command -v "$p" >/dev/null 2>&1 && continue ;;
+    chromium) [ -x /usr/bin/chromium ] && continue ;;
+  esac
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
 done
 [ -z "$missing" ] && exit 0
