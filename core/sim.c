@@ -75,6 +75,7 @@ void st_sim_free(st_sim *s) {
     free(s->type);
     free(s->attached);
     free(s->sib);
+    free(s->released);
     free(s->id);
     free(s->bin_start);
     free(s->bin_cells);
