@@ -67,4 +67,6 @@ clean:
 # forces.c give the same forces. KERNEL_ARCH picks the vector width.
 KERNEL_ARCH  ?=
 KERNEL_FLAGS ?= -fno-math-errno -fno-trapping-math -ffp-contract=off $(KERNEL_ARCH)
-$(B)/core/forces.o: CFLAGS += $(KERNEL_FLAGS)
+$(B)/core/forces.o: core/forces.c $(wildcard include/stratum/*.h core/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) $(CPPFLAGS) $(CFLAGS) $(KERNEL_FLAGS) -c -o $@ $<

@@ -108,7 +108,9 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
 #define ST_NL_KCOLS 6      /* doubles per candidate in the kernel scratch: dx, dy, dz, d2, g, 1/d */
+#ifndef ST_NL_SKIN
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
+#endif
 
 typedef struct st_nlist {
     int n;                   /* cells at the last build; -1 when invalid */
@@ -121,6 +123,7 @@ typedef struct st_nlist {
     long len, ecap;          /* entries used, capacity */
     int nbx, nby, nbz, bins_cap;
     int *bin_start, *bin_cells, *cell_bin; /* the build's cell list */
+    double *bpos;            /* 3n: positions in bin order (build scratch) */
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */
@@ -237,6 +240,14 @@ double st_cycle_length(const st_params *p, double g1);
 int st_nlist_build(st_sim *s, const double *pos, double skin);
 int st_nlist_valid(const st_sim *s, const double *pos);
 void st_nlist_free(st_nlist *nl);
+int st_nlist_reserve(st_nlist *nl, int n);
+int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, double rl);
+
+/* sort.c: re-order the cells by bin (locality); every per-cell array and the
+ * sibling links follow. Called by st_sim_step_one at fixed step counts. */
+#define ST_SORT_EVERY 64   /* steps between sorts */
+#define ST_SORT_MIN 256    /* cells below which the order is never changed */
+int st_cells_sort(st_sim *s);
 size_t st_nlist_memory(const st_nlist *nl);
 
 /* forces.c */

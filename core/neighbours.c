@@ -38,12 +38,13 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->bin_cells);
     free(nl->cell_bin);
     free(nl->kbuf);
+    free(nl->bpos);
     memset(nl, 0, sizeof *nl);
     nl->n = -1;
 }
 
 size_t st_nlist_memory(const st_nlist *nl) {
-    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4) + (size_t)nl->ecap * 4 + (size_t)nl->bins_cap * 4 +
+    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 3 * 8) + (size_t)nl->ecap * 4 + (size_t)nl->bins_cap * 4 +
            (size_t)nl->kcap * ST_NL_KCOLS * 8;
 }
 
@@ -68,7 +69,8 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
     return !bad;
 }
 
-/* Distinct bins around (bx, by, bz), the own bin included (periodic x, y). */
+/* Distinct bins around (bx, by, bz), the own bin included (periodic x, y),
+ * in ascending order of bin index. */
 static int around(const st_nlist *nl, int bx, int by, int bz, int *out) {
     int m = 0;
     for (int dz = -1; dz <= 1; dz++) {
@@ -80,33 +82,22 @@ static int around(const st_nlist *nl, int bx, int by, int bz, int *out) {
                 int x = (bx + dx + nl->nbx) % nl->nbx;
                 int b = (z * nl->nby + y) * nl->nbx + x, dup = 0;
                 for (int k = 0; k < m; k++) dup |= out[k] == b;
-                if (!dup) out[m++] = b;
+                if (dup) continue;
+                int q = m++;
+                while (q > 0 && out[q - 1] > b) {
+                    out[q] = out[q - 1];
+                    q--;
+                }
+                out[q] = b;
             }
         }
     }
     return m;
 }
 
-/* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
- * invalid and the caller falls back to the plain cell list). Allocates only
- * when the population or the number of pairs outgrows the arrays. */
-int st_nlist_build(st_sim *s, const double *pos, double skin) {
-    st_nlist *nl = &s->nl;
-    const st_params *p = s->P;
-    int n = s->n;
-    nl->n = -1;
-    if (n + 1 > nl->cap) {
-        int cap = nl->cap ? nl->cap : 64;
-        while (cap < n + 1) cap *= 2;
-        if (grow_((void **)&nl->ref, 3 * sizeof(double), cap) || grow_((void **)&nl->ref_id, sizeof(long long), cap) ||
-            grow_((void **)&nl->start, sizeof(int), cap + 1) || grow_((void **)&nl->bin_cells, sizeof(int), cap) ||
-            grow_((void **)&nl->cell_bin, sizeof(int), cap))
-            return -1;
-        nl->cap = cap;
-    }
-    double rl = s->rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
-
-    /* Bins at least rl wide; z spans the tissue. */
+/* The bin geometry shared by the list and the locality sort (sort.c): bins at
+ * least rl wide, x and y periodic, z planes at multiples of rl. */
+int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, double rl) {
     double zmin = 0, zmax = 0;
     if (n) zmin = zmax = pos[2];
     for (int i = 1; i < n; i++) {
@@ -114,12 +105,12 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         zmin = z < zmin ? z : zmin;
         zmax = z > zmax ? z : zmax;
     }
-    if (!isfinite(zmin) || !isfinite(zmax)) zmin = zmax = 0;
-    int nbx = (int)(w / rl), nby = (int)(d / rl);
+    if (!isfinite(zmin) || !isfinite(zmax) || zmax - zmin > rl * (1 << 20)) zmin = zmax = 0;
+    zmin = rl * floor(zmin / rl);
+    int nbx = (int)(p->width / rl), nby = (int)(p->depth / rl);
     if (nbx < 1) nbx = 1;
     if (nby < 1) nby = 1;
-    double span = zmax - zmin;
-    int nbz = span / rl < (1 << 20) ? (int)(span / rl) + 1 : 1 << 20;
+    int nbz = (int)((zmax - zmin) / rl) + 1;
     long nb = (long)nbx * nby * nbz;
     if (nb + 1 > nl->bins_cap) {
         long cap = nl->bins_cap ? nl->bins_cap : 64;
@@ -127,12 +118,13 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         if (grow_((void **)&nl->bin_start, sizeof(int), cap)) return -1;
         nl->bins_cap = (int)cap;
     }
+    if (n > nl->cap) return -1;
     nl->nbx = nbx;
     nl->nby = nby;
     nl->nbz = nbz;
     int *bs = nl->bin_start, *bc = nl->bin_cells, *cb = nl->cell_bin;
     memset(bs, 0, sizeof(int) * (size_t)(nb + 1));
-    double ibx = nbx / w, iby = nby / d, ibz = 1.0 / rl;
+    double ibx = nbx / p->width, iby = nby / p->depth, ibz = 1.0 / rl;
     for (int i = 0; i < n; i++) {
         double fx = pos[3 * i] * ibx, fy = pos[3 * i + 1] * iby, fz = (pos[3 * i + 2] - zmin) * ibz;
         int bx = fx > 0 ? (fx < nbx ? (int)fx : nbx - 1) : 0;
@@ -143,20 +135,58 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         bs[b + 1]++;
     }
     for (long b = 0; b < nb; b++) bs[b + 1] += bs[b];
-    for (int i = 0; i < n; i++) bc[bs[cb[i]]++] = i;
+    for (int i = 0; i < n; i++) bc[bs[cb[i]]++] = i; /* stable: ascending index within a bin */
     for (long b = nb; b > 0; b--) bs[b] = bs[b - 1];
     bs[0] = 0;
+    return 0;
+}
 
-    /* Rows: j > i within rl, sorted ascending. */
+int st_nlist_reserve(st_nlist *nl, int n) {
+    if (n + 1 <= nl->cap) return 0;
+    int cap = nl->cap ? nl->cap : 64;
+    while (cap < n + 1) cap *= 2;
+    if (grow_((void **)&nl->ref, 3 * sizeof(double), cap) || grow_((void **)&nl->ref_id, sizeof(long long), cap) ||
+        grow_((void **)&nl->start, sizeof(int), cap + 1) || grow_((void **)&nl->bin_cells, sizeof(int), cap) ||
+        grow_((void **)&nl->cell_bin, sizeof(int), cap) || grow_((void **)&nl->bpos, 3 * sizeof(double), cap))
+        return -1;
+    nl->cap = cap;
+    return 0;
+}
+
+/* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
+ * invalid and the caller falls back to the plain cell list). Allocates only
+ * when the population or the number of pairs outgrows the arrays. Fastest
+ * when the cells are in bin order (sort.c): rows then come out sorted. */
+int st_nlist_build(st_sim *s, const double *pos, double skin) {
+    st_nlist *nl = &s->nl;
+    const st_params *p = s->P;
+    int n = s->n;
+    nl->n = -1;
+    double rl = s->rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
+    if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
+    const int nbx = nl->nbx, nby = nl->nby, nbz = nl->nbz;
+    const int *bs = nl->bin_start, *bc = nl->bin_cells;
+    /* Positions in bin order: the inner loop reads them contiguously. */
+    double *bp = nl->bpos;
+    for (int jj = 0; jj < n; jj++) memcpy(bp + 3 * jj, pos + 3 * bc[jj], 3 * sizeof(double));
+    /* Row lengths are unknown before the search: cells in bin order, rows
+     * appended in cell order through a per-cell scratch start. */
     long len = 0;
-    int around_b[27];
+    int around_b[27], m = 0, last_b = -1;
+    int *start = nl->start;
+    /* First pass in bin order writes rows into place by cell index: the
+     * rows of cells are contiguous in index order, so visit cells by index. */
     for (int i = 0; i < n; i++) {
-        nl->start[i] = (int)len;
-        int b = cb[i], bx = b % nbx, by = (b / nbx) % nby, bz = b / (nbx * nby);
-        int m = around(nl, bx, by, bz, around_b);
+        start[i] = (int)len;
+        int b = nl->cell_bin[i];
+        if (b != last_b) { /* consecutive cells mostly share a bin (sort.c) */
+            m = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), around_b);
+            last_b = b;
+        }
         double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
         for (int k = 0; k < m; k++) {
             int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
+            if (e0 == e1 || bc[e1 - 1] <= i) continue;
             /* bin_cells is ascending within a bin: skip to the first j > i. */
             int lo = e0, hi = e1;
             while (lo < hi) {
@@ -164,30 +194,37 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 if (bc[mid] <= i) lo = mid + 1;
                 else hi = mid;
             }
+            if (len + (e1 - lo) > nl->ecap) {
+                long cap = nl->ecap ? 2 * nl->ecap : 4096;
+                while (cap < len + (e1 - lo)) cap *= 2;
+                if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
+                nl->ecap = cap;
+            }
+            int *row = nl->nbr;
             for (int jj = lo; jj < e1; jj++) {
                 int j = bc[jj];
-                double dx = pos[3 * j] - xi, dy = pos[3 * j + 1] - yi, dz = pos[3 * j + 2] - zi;
+                double dx = bp[3 * jj] - xi, dy = bp[3 * jj + 1] - yi, dz = bp[3 * jj + 2] - zi;
                 dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
                 dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-                if (!(dx * dx + dy * dy + dz * dz < rl2)) continue;
-                if (len >= nl->ecap) {
-                    long cap = nl->ecap ? 2 * nl->ecap : 4096;
-                    if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
-                    nl->ecap = cap;
-                }
-                /* Insertion into the sorted row (rows are short). */
-                long q = len++;
-                int *row = nl->nbr;
-                while (q > nl->start[i] && row[q - 1] > j) {
-                    row[q] = row[q - 1];
-                    q--;
-                }
-                row[q] = j;
+                row[len] = j; /* branch-free append */
+                len += dx * dx + dy * dy + dz * dz < rl2;
             }
         }
+        /* Sort the row (insertion: nearly sorted when cells are in bin order). */
+        int *row = nl->nbr;
+        for (long q = start[i] + 1; q < len; q++) {
+            int v = row[q];
+            long r = q;
+            while (r > start[i] && row[r - 1] > v) {
+                row[r] = row[r - 1];
+                r--;
+            }
+            row[r] = v;
+        }
     }
-    nl->start[n] = (int)len;
+    start[n] = (int)len;
     nl->len = len;
+    (void)nbz;
 
     /* Scratch of the kernel: the largest block of ST_NL_BLOCK rows. */
     long mb = 0;

@@ -407,6 +407,8 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     st_status rc;
     if (st_sim_finished(s)) return ST_OK;
     if (p->has_cycle && (rc = check_max_cells(s, err))) return rc;
+    /* perf (sort.c): cells re-ordered by bin at fixed step counts, for locality. */
+    if (s->steps % ST_SORT_EVERY == 0 && s->n >= ST_SORT_MIN) st_cells_sort(s);
     s->ck.taken = 0;
     s->nreleased = 0;
     double integ_h = s->integ_h;
