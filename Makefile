@@ -10,7 +10,7 @@ B := build
 
 CORE_SRC   := $(sort $(wildcard core/*.c))
 CORE_OBJ   := $(CORE_SRC:%.c=$(B)/%.o)
-CLI_SRC    := $(sort $(wildcard core/cli/*.c))
+CLI_SRC    := $(filter-out core/cli/mpi_main.c,$(sort $(wildcard core/cli/*.c)))
 CLI_OBJ    := $(CLI_SRC:%.c=$(B)/%.o)
 SRV_SRC    := $(sort $(wildcard server/*.c))
 SRV_OBJ    := $(SRV_SRC:%.c=$(B)/%.o)
@@ -70,3 +70,21 @@ KERNEL_FLAGS ?= -fno-math-errno -fno-trapping-math -ffp-contract=off $(KERNEL_AR
 $(B)/core/forces.o: core/forces.c $(wildcard include/stratum/*.h core/*.h)
 	@mkdir -p $(dir $@)
 	$(CC) $(CPPFLAGS) $(CFLAGS) $(KERNEL_FLAGS) -c -o $@ $<
+
+# Across machines (docs/analysis.md, "Across machines with MPI"): build/stratum-mpi,
+# built by `all` only where mpicc exists. The CLI is compiled again with mpicc
+# into $(B)/mpi/: sweep.c with its ST_MPI hooks, stratum.c for its helpers (its
+# main renamed out of the way), and mpi_main.c as the main.
+MPICC    ?= mpicc
+HAVE_MPI := $(shell command -v $(MPICC) >/dev/null 2>&1 && echo yes)
+MPI_OBJ  := $(CLI_SRC:%.c=$(B)/mpi/%.o) $(B)/mpi/core/cli/mpi_main.o
+all: $(if $(HAVE_MPI),$(B)/stratum-mpi)
+
+$(B)/mpi/%.o: %.c $(wildcard include/stratum/*.h core/*.h core/cli/*.h)
+	@mkdir -p $(dir $@)
+	$(MPICC) $(CPPFLAGS) -DST_MPI $(CFLAGS) -c -o $@ $<
+
+$(B)/mpi/core/cli/stratum.o: CPPFLAGS += -Dmain=cli_serial_main
+
+$(B)/stratum-mpi: $(MPI_OBJ) $(B)/libstratum.a
+	$(MPICC) $(CFLAGS) -o $@ $^ $(LDLIBS_CORE)

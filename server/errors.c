@@ -15,6 +15,7 @@ const sd_error_code sd_error_codes[] = {
     {"unknown_scene", 404, "No preset of that name (GET /scenes/{name}); an unknown name in a POST /jobs body is a 400 invalid_scene with field \"scene\"."},
     {"unknown_snapshot", 404, "No snapshot with that id (GET /snapshots/{sid}); in a POST /jobs body it is a 400 bad_field with field \"from_snapshot\"."},
     {"unknown_job", 404, "No job with that id."},
+    {"unknown_bench", 404, "No numerics benchmark with that id."},
     {"not_found", 404, "No route or static file at that path."},
     {"method_not_allowed", 405, "The path exists but not with this method; the Allow header lists the methods."},
     {"wrong_state", 409, "The job's state does not allow this (e.g. step while running, set while running)."},

@@ -54,6 +54,17 @@ static const sd_field F_SET[] = {
     {NULL, 0, 0, NULL},
 };
 
+static const sd_field F_BENCH[] = {
+    {"scene", SD_T_STRING | SD_T_OBJECT, 0,
+     "A preset name or scene object to benchmark as the only case; default: the events-off and membrane cases."},
+    {"quick", SD_T_BOOL, 0, "Fewer settings (about a minute). Default: false."},
+    {"hours", SD_T_NUMBER, SD_F_POSITIVE, "Simulated span of the mechanics cases, h. Default: 2."},
+    {"seeds", SD_T_INTEGER, SD_F_POSITIVE, "Seeds of the dt-bias study. Default: 8."},
+    {"bias_hours", SD_T_NUMBER, SD_F_POSITIVE, "Protocol length of the dt-bias study, h. Default: 12."},
+    {"bias", SD_T_BOOL, 0, "Run the dt-bias study of the headline statistic. Default: true."},
+    {NULL, 0, 0, NULL},
+};
+
 static const sd_field Q_STATS[] = {
     {"since", SD_T_NUMBER, 0, "Only series samples with t > since (h)."},
     {NULL, 0, 0, NULL},
@@ -116,6 +127,15 @@ const sd_route sd_routes[] = {
      "A snapshot document: restorable with POST /jobs {\"from_snapshot\": ...}.", "The snapshot document."},
     {"DELETE", "/snapshots/{sid}", sd_h_snapshot_delete, 0, NULL, NULL, 200, "unknown_snapshot unauthorized",
      "Forget a snapshot (and its file in --state-dir).", "{\"snapshot\", \"deleted\": true}"},
+    {"POST", "/bench/numerics", sd_h_bench_create, SD_R_BODY, F_BENCH, NULL, 202,
+     "bad_json bad_field invalid_scene too_large too_many_jobs unauthorized",
+     "Start the work-precision report (docs/numerics.md) in a thread; poll GET /bench/numerics/{id}.",
+     "{\"id\", \"state\": \"running\", \"options\"}"},
+    {"GET", "/bench/numerics", sd_h_bench_list, 0, NULL, NULL, 200, "unauthorized",
+     "The numerics benchmarks started so far.", "{\"benchmarks\": [{\"id\", \"state\", \"wall_s\"}]}"},
+    {"GET", "/bench/numerics/{id}", sd_h_bench_get, 0, NULL, NULL, 200, "unknown_bench unauthorized",
+     "A numerics benchmark: state running|done|failed, and the report once done.",
+     "{\"id\", \"state\", \"wall_s\", \"report\"?: {...}, \"message\"?}"},
     {NULL, NULL, NULL, 0, NULL, NULL, 0, NULL, NULL, NULL},
 };
 

@@ -150,6 +150,9 @@ void sd_h_job_cells(sd_req *r);
 void sd_h_snapshots_list(sd_req *r);
 void sd_h_snapshot_get(sd_req *r);
 void sd_h_snapshot_delete(sd_req *r);
+void sd_h_bench_create(sd_req *r);
+void sd_h_bench_list(sd_req *r);
+void sd_h_bench_get(sd_req *r);
 
 /* Route one complete request: fills the reply of r. */
 void sd_dispatch(sd_req *r);

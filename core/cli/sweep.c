@@ -13,6 +13,12 @@
  * --vary-fill parameters (e.g. division.spring_length, "part of the fill")
  * change the fill itself: one fill per seed and value. Each simulation is
  * independent and deterministic, so the results do not depend on --threads.
+ *
+ * Compiled a second time with -DST_MPI (build/stratum-mpi, core/cli/mpi_main.c)
+ * the same sweep runs on MPI ranks: each rank runs the fills i (seed-major
+ * index) with i % nranks == rank and all their forks on its own threads, and
+ * rank 0 gathers every run's series as JSON text before the one report. The
+ * hooks are the #ifdef ST_MPI blocks; without ST_MPI nothing changes.
  */
 #include <errno.h>
 #include <math.h>
@@ -28,6 +34,9 @@
 
 #include "cli.h"
 #include "stratum/analysis.h"
+#ifdef ST_MPI
+#include "mpi_cli.h"
+#endif
 
 /* ----- reporting (shared by sweep and beta) --------------------------------- */
 
@@ -122,6 +131,9 @@ typedef struct {
     double hours_done, hours_total;
     int reused;              /* Fill snapshots taken from snap_dir. */
     char note[1024];         /* First non-fatal note (e.g. a snapshot that could not be written). */
+#ifdef ST_MPI
+    int rank, nranks;        /* This rank runs the fills i with i % nranks == rank. */
+#endif
 } sweep;
 
 static void add_hours(sweep *w, double h) {
@@ -320,6 +332,9 @@ static void *worker(void *arg) {
         }
         if (w->next_fill < w->nseeds * w->F) {
             int task = w->next_fill++;
+#ifdef ST_MPI
+            if (task % w->nranks != w->rank) continue; /* Another rank's fill. */
+#endif
             w->fills_running++;
             pthread_mutex_unlock(&w->mu);
             /* Fill order: seed-major, so early seeds finish all their sets first. */
@@ -393,6 +408,100 @@ static void label_of(json_t *fill, json_t *over, char *buf, size_t n) {
     }
     if (!buf[0]) snprintf(buf, n, "(base scene)");
 }
+
+#ifdef ST_MPI
+/* ----- MPI: this rank's share of the fills, and the gather to rank 0 --------- */
+
+/* Count this rank's fills and their runs: the wait, the thread cap and the
+ * progress use them (w->runs_total is the global count again after the gather). */
+static void mpi_share(sweep *w, int *nfill) {
+    w->rank = cli_mpi_rank();
+    w->nranks = cli_mpi_size();
+    int mine = (*nfill - w->rank + w->nranks - 1) / w->nranks;
+    *nfill = mine;
+    w->runs_total = mine * w->R;
+    w->hours_total = mine * w->t_rel + (double)w->runs_total * (w->t_end - w->t_rel);
+}
+
+static json_t *mpi_str(const char *s) {
+    json_t *j = json_string(s);
+    return j ? j : json_string("(not UTF-8)");
+}
+
+/* This rank's runs (those of its fills), its reused fills and its note, as JSON
+ * text; the doubles are written with 17 digits, so they read back bit for bit. */
+static char *mpi_results_text(const sweep *w) {
+    json_t *runs = json_array();
+    for (int fi = w->rank; fi < w->nseeds * w->F; fi += w->nranks)
+        for (int r = 0; r < w->R; r++) {
+            size_t i = ((size_t)(fi % w->F) * w->R + r) * w->nseeds + fi / w->F;
+            const run_result *o = &w->res[i];
+            json_t *t = json_array(), *p = json_array();
+            for (int k = 0; k < o->n; k++) {
+                json_array_append_new(t, json_real(o->t[k]));
+                json_array_append_new(p, json_real(o->p[k]));
+            }
+            json_array_append_new(runs, json_pack("{s:I, s:i, s:o, s:f, s:o, s:o}", "i", (json_int_t)i, "status",
+                                                  (int)o->status, "message", mpi_str(o->message), "wall", o->wall,
+                                                  "t", t, "p", p));
+        }
+    json_t *doc = json_pack("{s:i, s:o, s:o}", "reused", w->reused, "note", mpi_str(w->note), "runs", runs);
+    char *text = json_dumps(doc, JSON_COMPACT | JSON_REAL_PRECISION(17));
+    json_decref(doc);
+    return text;
+}
+
+/* Rank 0: take another rank's runs into w->res. */
+static int mpi_absorb(sweep *w, const char *text) {
+    json_t *doc = text ? json_loads(text, 0, NULL) : NULL;
+    if (!doc) return -1;
+    size_t k, total = (size_t)w->F * w->R * w->nseeds;
+    json_t *o;
+    w->reused += (int)json_integer_value(json_object_get(doc, "reused"));
+    const char *note = json_string_value(json_object_get(doc, "note"));
+    if (!w->note[0] && note) snprintf(w->note, sizeof w->note, "%s", note);
+    json_array_foreach(json_object_get(doc, "runs"), k, o) {
+        json_int_t i = json_integer_value(json_object_get(o, "i"));
+        if (i < 0 || (size_t)i >= total) continue;
+        run_result *res = &w->res[i];
+        json_t *t = json_object_get(o, "t"), *p = json_object_get(o, "p");
+        size_t n = json_array_size(t);
+        res->status = (st_status)json_integer_value(json_object_get(o, "status"));
+        snprintf(res->message, sizeof res->message, "%s", json_string_value(json_object_get(o, "message")) ?: "");
+        res->wall = json_number_value(json_object_get(o, "wall"));
+        res->t = malloc(sizeof(double) * (n + 1));
+        res->p = malloc(sizeof(double) * (n + 1));
+        res->n = 0;
+        if (!res->t || !res->p || json_array_size(p) != n) continue;
+        for (size_t j = 0; j < n; j++) {
+            res->t[j] = json_number_value(json_array_get(t, j));
+            res->p[j] = json_number_value(json_array_get(p, j));
+        }
+        res->n = (int)n;
+    }
+    json_decref(doc);
+    return 0;
+}
+
+/* Every rank's runs to rank 0 (collective). Returns 1 on the ranks that only
+ * send: they are done, rank 0 reports. */
+static int mpi_gather(sweep *w) {
+    if (w->rank) {
+        char *text = mpi_results_text(w);
+        cli_mpi_send_text(text ? text : "");
+        free(text);
+        return 1;
+    }
+    for (int src = 1; src < w->nranks; src++) {
+        char *text = cli_mpi_recv_text(src);
+        if (mpi_absorb(w, text))
+            fprintf(stderr, "stratum: rank %d sent no readable results; its runs count as failed\n", src);
+        free(text);
+    }
+    w->runs_total = w->F * w->R * w->nseeds;
+    return 0;
+}
+#endif
 
 static void usage_sweep(FILE *f) {
     fputs("usage: stratum sweep SCENE --seeds N [--first-seed S] [--threads T] [--set path=value]...\n"
@@ -538,6 +647,10 @@ int cli_sweep(int argc, char **argv) {
         fprintf(stderr, "stratum: cannot create %s: %s\n", snap_dir, strerror(errno));
         return 1;
     }
+#ifdef ST_MPI
+    /* Every rank got here (same arguments, same validation); else none runs. */
+    if (!cli_mpi_start()) return 1;
+#endif
     w.scene_str = json_dumps(scene, JSON_COMPACT | JSON_REAL_PRECISION(17));
     w.fill_str = calloc((size_t)w.F, sizeof(char *));
     w.over_str = calloc((size_t)w.R, sizeof(char *));
@@ -551,6 +664,12 @@ int cli_sweep(int argc, char **argv) {
     w.res = calloc((size_t)w.F * w.R * w.nseeds, sizeof(run_result));
     w.runs_total = w.F * w.R * w.nseeds;
     w.hours_total = nfill * w.t_rel + (double)w.runs_total * (w.t_end - w.t_rel);
+#ifdef ST_MPI
+    mpi_share(&w, &nfill);
+    if (w.rank) show = 0; /* Rank 0 shows its own share's progress. */
+    if (show) fprintf(stderr, "sweep: %d MPI ranks; the progress below is rank 0's share: %d fill(s), %d run(s)\n", w.nranks, nfill,
+                      w.runs_total);
+#endif
     pthread_mutex_init(&w.mu, NULL);
     pthread_cond_init(&w.cv, NULL);
     int tmax = w.direct ? nfill : w.runs_total;
@@ -582,6 +701,9 @@ int cli_sweep(int argc, char **argv) {
     pthread_mutex_unlock(&w.mu);
     for (long i = 0; i < threads; i++) pthread_join(th[i], NULL);
     free(th);
+#ifdef ST_MPI
+    if (mpi_gather(&w)) return 0; /* Not rank 0: its runs are sent, rank 0 reports. */
+#endif
     double wall = cli_now() - wall0;
     if (show && tty) fputc('\n', stderr);
     if (w.note[0]) fprintf(stderr, "stratum: %s\n", w.note);

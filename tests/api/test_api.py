@@ -325,6 +325,42 @@ class TestJobs(Base):
         self.assertEqual(len(self.c.cells(j["id"])["cells"]), r["cells"])
 
 
+class TestBenchNumerics(Base):
+    def test_bench_numerics_route(self):
+        st, _, data = D.raw("POST", "/bench/numerics",
+                            json.dumps({"scene": "relax", "quick": True, "bias": False, "hours": 0.25}),
+                            {"Content-Type": "application/json"})
+        doc = json.loads(data)
+        self.assertEqual(st, 202, data)
+        self.assertEqual(doc["state"], "running")
+        bid = doc["id"]
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            st, _, data = D.raw("GET", "/bench/numerics/" + bid, None, {})
+            doc = json.loads(data)
+            if doc["state"] != "running":
+                break
+            time.sleep(0.2)
+        self.assertEqual(doc["state"], "done", data[:500])
+        runs = doc["report"]["cases"][0]["runs"]
+        methods = {r["method"] for r in runs}
+        self.assertTrue({"euler", "bs23"} <= methods, methods)
+        for r in runs:
+            if r["status"] == "ok":
+                self.assertGreater(r["evals"], 0)
+                self.assertGreaterEqual(r["rms"], 0)
+        # Euler's error falls with dt (first order): the finest dt is the most accurate.
+        eu = sorted((r for r in runs if r["method"] == "euler" and r["status"] == "ok"), key=lambda r: -r["dt"])
+        self.assertGreater(eu[0]["rms"], eu[-1]["rms"], [(r["dt"], r["rms"]) for r in eu])
+        st, _, data = D.raw("GET", "/bench/numerics", None, {})
+        self.assertIn(bid, data.decode() if isinstance(data, bytes) else data)
+
+    def test_bench_numerics_errors(self):
+        self.raw_error("POST", "/bench/numerics", json.dumps({"quick": "yes"}), 400, "bad_field", "quick")
+        self.raw_error("POST", "/bench/numerics", json.dumps({"scene": "no-such"}), 400, "invalid_scene", "scene")
+        self.raw_error("GET", "/bench/numerics/b999", None, 404, "unknown_bench")
+
+
 # ----- errors --------------------------------------------------------------------
 
 
