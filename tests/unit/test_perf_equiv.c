@@ -1,0 +1,267 @@
+/* test_perf_equiv.c -- the optimised pair forces (Verlet list, vectorised
+ * kernel, fast exp/log, locality sort) against a plain O(n^2) reference
+ * written here from MODEL.md, on dense tissues; and the properties the
+ * determinism rests on: forces independent of when the neighbour list was
+ * built, of its skin, and of stale builds at trial positions. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "check.h"
+#include "internal.h"
+
+/* ----- the reference: every unordered pair, libm, MODEL.md as written ----- */
+
+static double ref_f(double b, double gamma) {
+    double c = sqrt(1.0 / (2.0 * gamma));
+    return (b + c) * exp(-gamma * (b + c) * (b + c)) - c * exp(-gamma * (b * b + c * c));
+}
+
+/* F (3n) and M (n): M_i = sum_j |F_ij|, the scale of round-off for cell i. */
+static void ref_pairs(const st_sim *s, const double *pos, double *F, double *M) {
+    const st_params *p = s->P;
+    int n = s->n;
+    memset(F, 0, sizeof(double) * 3 * (size_t)n);
+    memset(M, 0, sizeof(double) * (size_t)n);
+    double rc = p->has_adhesion ? 2.0 : 1.0;
+    for (int i = 0; i < n; i++)
+        for (int j = i + 1; j < n; j++) {
+            double d[3];
+            for (int a = 0; a < 3; a++) d[a] = pos[3 * j + a] - pos[3 * i + a];
+            double L[2] = {p->width, p->depth};
+            for (int a = 0; a < 2; a++) {
+                if (d[a] > 0.5 * L[a]) d[a] -= L[a];
+                else if (d[a] < -0.5 * L[a]) d[a] += L[a];
+            }
+            double dd = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            if (!(dd < rc)) continue;
+            double l = 1.0;
+            if (s->sib[i] == j) l = p->spring_length + (1.0 - p->spring_length) * s->age[i] / p->m;
+            double sep = dd - l, g = 0;
+            if (sep < 0 && p->has_repulsion) {
+                double arg = 1.0 + sep;
+                if (arg < p->log_floor) arg = p->log_floor;
+                g = p->k * log(arg);
+            } else if (sep >= 0 && sep <= 1 && p->has_adhesion) {
+                double b = p->adhesion_form == ST_ADHESION_PAPER ? sep : 2.0 * sep / l;
+                g = -p->alpha * ref_f(b, p->gamma);
+            }
+            double u[3] = {0, 0, 1}; /* d = 0: j pushed up (j > i) */
+            if (dd > 0)
+                for (int a = 0; a < 3; a++) u[a] = d[a] / dd;
+            for (int a = 0; a < 3; a++) {
+                F[3 * i + a] += g * u[a];
+                F[3 * j + a] -= g * u[a];
+            }
+            M[i] += fabs(g);
+            M[j] += fabs(g);
+        }
+}
+
+/* Pair forces only (membrane and rotation off) through st_rhs. */
+static void opt_pairs(st_sim *s, const double *pos, double *F) {
+    st_params *p = &s->phases[s->phase].p;
+    int mad = p->has_membrane_adhesion, rot = p->has_rotational;
+    p->has_membrane_adhesion = p->has_rotational = 0;
+    st_rhs(s, pos, F);
+    p->has_membrane_adhesion = mad;
+    p->has_rotational = rot;
+}
+
+/* max_i |F_i - R_i| / M_i (cells with M_i = 0 must match exactly). */
+static double rel_err(const st_sim *s, const double *F, const double *R, const double *M) {
+    double worst = 0;
+    for (int i = 0; i < s->n; i++) {
+        double e = 0;
+        for (int a = 0; a < 3; a++) e = fmax(e, fabs(F[3 * i + a] - R[3 * i + a]));
+        double r = M[i] > 0 ? e / M[i] : (e > 0 ? INFINITY : 0);
+        if (r > worst) worst = r;
+    }
+    return worst;
+}
+
+static int same_bits(const double *a, const double *b, int n3) { return memcmp(a, b, sizeof(double) * (size_t)n3) == 0; }
+
+static void force_rebuild(st_sim *s) { s->nl.n = -1; }
+
+/* ----- scenes ---------------------------------------------------------------- */
+
+static double urand(unsigned long long *st) {
+    *st = *st * 6364136223846793005ULL + 1442695040888963407ULL;
+    return (double)(*st >> 11) / 9007199254740992.0;
+}
+
+/* A dense random packing: n cells in a w x w x h box (periodic x, y), a few
+ * dividing pairs, a near-coincident pair and an exactly coincident one. */
+static st_sim *dense_packing(int n, double w, double h, unsigned long long seed) {
+    json_t *list = json_array();
+    unsigned long long st = seed;
+    for (int i = 0; i < n; i++) {
+        double x = w * urand(&st), y = w * urand(&st), z = h * urand(&st);
+        json_t *c = json_pack("{s:f, s:f, s:f, s:s, s:f, s:f, s:I}", "x", x, "y", y, "z", z, "type",
+                              i % 3 ? "diff" : "prolif", "age", 0.5 + 0.4 * urand(&st), "g1", 4.0, "id", (json_int_t)i);
+        json_array_append_new(list, c);
+    }
+    /* Dividing pairs: (0, 1), (3, 4), ... cell 3k prolif, 3k+1 diff, equal ages,
+     * the daughter l_d-ish above its parent. */
+    for (int k = 0; k + 1 < n && k < 30; k += 3) {
+        json_t *a = json_array_get(list, (size_t)k), *b = json_array_get(list, (size_t)k + 1);
+        json_object_set_new(a, "sibling", json_integer(k + 1));
+        json_object_set_new(b, "sibling", json_integer(k));
+        json_object_set(b, "age", json_object_get(a, "age"));
+        json_object_set(b, "x", json_object_get(a, "x"));
+        json_object_set(b, "y", json_object_get(a, "y"));
+        json_object_set_new(b, "z", json_real(json_real_value(json_object_get(a, "z")) + 0.01 * (k + 1)));
+    }
+    /* Cells 40/41: 1e-9 apart; 42/43: identical positions. */
+    if (n > 44) {
+        json_t *a = json_array_get(list, 40), *b = json_array_get(list, 41);
+        json_object_set(b, "x", json_object_get(a, "x"));
+        json_object_set(b, "y", json_object_get(a, "y"));
+        json_object_set_new(b, "z", json_real(json_real_value(json_object_get(a, "z")) + 1e-9));
+        a = json_array_get(list, 42), b = json_array_get(list, 43);
+        json_object_set(b, "x", json_object_get(a, "x"));
+        json_object_set(b, "y", json_object_get(a, "y"));
+        json_object_set(b, "z", json_object_get(a, "z"));
+    }
+    json_t *scene = json_pack("{s:s, s:i, s:{s:f, s:f, s:f}, s:{s:o}, s:{s:{s:f}, s:{s:f, s:f}}, s:{s:f}, s:{s:i}}",
+                              "name", "perf-equiv", "seed", 3, "domain", "width", w, "depth", w, "height", 40.0, "cells",
+                              "list", list, "forces", "repulsion", "k", 15.0, "adhesion", "alpha", 0.02, "gamma", 7.0,
+                              "cycle", "m", 1.0, "limits", "max_cells", 100000);
+    st_error e = {0};
+    st_sim *s = st_sim_new(scene, -1, &e);
+    if (!s) fprintf(stderr, "dense_packing: %s (%s)\n", e.message, e.field);
+    json_decref(scene);
+    return s;
+}
+
+/* ----- checks ------------------------------------------------------------------ */
+
+static void check_equivalence(st_sim *s, const char *what) {
+    int n = s->n;
+    double *F = malloc(sizeof(double) * 3 * (size_t)n), *R = malloc(sizeof(double) * 3 * (size_t)n),
+           *M = malloc(sizeof(double) * (size_t)n), *G = malloc(sizeof(double) * 3 * (size_t)n),
+           *pos = malloc(sizeof(double) * 3 * (size_t)n);
+    memcpy(pos, s->pos, sizeof(double) * 3 * (size_t)n);
+
+    /* 1. Optimised against the reference. */
+    force_rebuild(s);
+    opt_pairs(s, pos, F);
+    ref_pairs(s, pos, R, M);
+    long np = s->npairs;
+    double err = rel_err(s, F, R, M);
+    CHECK(err <= 1e-12, "%s: %d cells, %ld pairs: max |F - F_ref| / sum|F_ij| = %.3g <= 1e-12", what, n, np, err);
+    CHECK(np > 5 * n, "%s: a dense tissue (%ld pairs for %d cells)", what, np, n);
+
+    /* 2. The plain cell list (no neighbour list) agrees too. */
+    s->nl.skin_set = -1;
+    opt_pairs(s, pos, G);
+    s->nl.skin_set = 0;
+    CHECK(rel_err(s, G, R, M) <= 1e-12, "%s: the plain cell-list path agrees with the reference", what);
+    CHECK(s->npairs == np, "%s: both paths count the same pairs (%ld, %ld)", what, s->npairs, np);
+
+    /* 3. Bit-identical whatever the skin and whenever the list was built. */
+    double skins[] = {0.01, 0.1, 0.7, 1.5};
+    int same = 1;
+    for (int k = 0; k < 4; k++) {
+        s->nl.skin_set = skins[k];
+        force_rebuild(s);
+        opt_pairs(s, pos, G);
+        same &= same_bits(F, G, 3 * n);
+    }
+    s->nl.skin_set = 0;
+    CHECK(same, "%s: forces bit-identical for skins 0.01, 0.1, 0.7, 1.5 CD", what);
+
+    /* 4. A list built at other (trial) positions, still valid or not. */
+    double *trial = malloc(sizeof(double) * 3 * (size_t)n);
+    unsigned long long st = 99;
+    for (int i = 0; i < 3 * n; i++) trial[i] = pos[i] + 0.05 * (urand(&st) - 0.5); /* within skin/2 */
+    force_rebuild(s);
+    opt_pairs(s, trial, G); /* builds at trial */
+    long builds = s->nl.builds;
+    opt_pairs(s, pos, G);   /* reuses it at pos */
+    CHECK(s->nl.builds == builds && same_bits(F, G, 3 * n),
+          "%s: a list built at trial positions, reused at pos: no rebuild, same bits", what);
+    for (int i = 0; i < 3 * n; i++) trial[i] = pos[i] + 0.8 * (urand(&st) - 0.5); /* beyond skin/2 */
+    opt_pairs(s, trial, G);
+    builds = s->nl.builds;
+    opt_pairs(s, pos, G);
+    CHECK(s->nl.builds == builds + 1 && same_bits(F, G, 3 * n),
+          "%s: positions beyond skin/2 of the build trigger a rebuild; same bits", what);
+
+    /* 5. The locality sort permutes cells without changing any force (beyond
+     * the summation order) and keeps the dividing pairs. */
+    long long *id0 = malloc(sizeof(long long) * (size_t)n);
+    memcpy(id0, s->id, sizeof(long long) * (size_t)n);
+    int pairs0 = 0;
+    for (int i = 0; i < n; i++) pairs0 += s->sib[i] > i;
+    st_cells_sort(s);
+    int ok = 1, pairs1 = 0;
+    for (int i = 0; i < n; i++) {
+        if (s->sib[i] >= 0) ok &= s->sib[s->sib[i]] == i && s->age[s->sib[i]] == s->age[i];
+        pairs1 += s->sib[i] > i;
+    }
+    CHECK(ok && pairs0 == pairs1, "%s: sort keeps %d dividing pairs, links mutual", what, pairs0);
+    opt_pairs(s, s->pos, G);
+    /* Map back by id and compare with the reference of the unsorted order. */
+    double worst = 0;
+    for (int k = 0; k < n; k++) {
+        int i = -1;
+        for (int q = 0; q < n; q++)
+            if (id0[q] == s->id[k]) i = q;
+        double e = 0;
+        for (int a = 0; a < 3; a++) e = fmax(e, fabs(G[3 * k + a] - R[3 * i + a]));
+        if (M[i] > 0 && e / M[i] > worst) worst = e / M[i];
+    }
+    CHECK(worst <= 1e-12, "%s: after the locality sort, forces agree with the reference (%.3g)", what, worst);
+    free(id0);
+    free(trial);
+    free(F);
+    free(R);
+    free(M);
+    free(G);
+    free(pos);
+}
+
+int main(void) {
+    /* A hand-built dense random packing, overlaps included. */
+    st_sim *s = dense_packing(1500, 10.0, 12.0, 12345);
+    CHECK(s != NULL, "dense packing built");
+    if (s) {
+        check_equivalence(s, "dense random packing");
+        CHECK(s->clamps > 0 || s->zero_dist > 0, "dense packing: the near-coincident cells hit the guards (clamps %ld, d=0 %ld)",
+              s->clamps, s->zero_dist);
+        st_sim_free(s);
+    }
+    /* A small periodic box (nbx = 1..2: every bin its own neighbour). */
+    s = dense_packing(200, 4.0, 6.0, 777);
+    if (s) {
+        check_equivalence(s, "small periodic box (w = 4)");
+        st_sim_free(s);
+    }
+
+    /* The fill, 150 h: a real tissue, sorted by bin, and its cell count. */
+    json_t *scene = st_scene_preset("paper-fill");
+    st_error e = {0};
+    s = st_sim_new(scene, -1, &e);
+    json_decref(scene);
+    CHECK(s != NULL, "paper-fill built");
+    if (s) {
+        int n100 = 0;
+        for (int h = 0; h < 150; h++) {
+            if (st_sim_run_until(s, h + 1.0, &e)) break;
+            if (h + 1 == 100) n100 = s->n;
+        }
+        CHECK(st_sim_time(s) > 149.9, "paper-fill ran 150 h (t = %g)", st_sim_time(s));
+        /* An independent implementation: ~760 cells at 100 h, ~1000 at 150 h. */
+        CHECK(n100 > 650 && n100 < 870, "paper-fill: %d cells at 100 h (expected 650..870)", n100);
+        CHECK(s->n > 850 && s->n < 1250, "paper-fill: %d cells at 150 h (expected 850..1250)", s->n);
+        int att = 0;
+        for (int i = 0; i < s->n; i++) att += s->type[i] == 0 && s->attached[i];
+        CHECK(att == 100, "paper-fill: all 100 proliferative cells attached (%d)", att);
+        CHECK(s->nl.builds > 0 && s->nl.builds < s->steps / 4, "paper-fill: %ld list builds in %ld steps",
+              s->nl.builds, s->steps);
+        check_equivalence(s, "paper-fill at 150 h");
+        st_sim_free(s);
+    }
+    return CHECK_DONE();
+}
