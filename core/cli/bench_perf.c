@@ -1,9 +1,228 @@
-/* bench_perf.c -- `stratum bench perf`: the performance benchmark. */
+/* bench_perf.c -- `stratum bench perf [--json] [--quick]`: the performance
+ * benchmark of docs/performance.md.
+ *
+ * Cases, each on one thread:
+ *   fill     paper-fill for its 21 simulated days (--quick: 100 h);
+ *   base10   the filled 10 x 10 CD tissue run on for 2 h (--quick: 0.5 h);
+ *   base40   the filled tissue tiled 4 x 4 into a 40 x 40 CD base, 1 h (0.25 h);
+ *   base100  tiled 10 x 10 into a 100 x 100 CD base, 0.5 h (0.1 h).
+ * Tiling copies every cell (position, type, age, G1, attachment and anchor)
+ * into each tile with new unique ids; dividing pairs stay pairs within their
+ * tile. The bases continue under the fill's parameters (pinned).
+ * For each case: cells, pair interactions per step (at the end), steps, wall
+ * seconds, wall seconds per simulated day, cell-steps per second, and memory:
+ * peak RSS (getrusage, which includes building the tiled tissue from JSON),
+ * RSS while stepping (after the JSON is freed), and st_sim_memory, each per
+ * cell. The bases run in a child process each, so that their RSS is theirs. */
+#include <malloc.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "cli.h"
 
+typedef struct {
+    char name[16];
+    double base;                /* CD */
+    int cells;
+    long pairs, steps;
+    double hours, wall, per_day, cell_steps_per_s;
+    double peak_rss, run_rss, sim_mem; /* bytes */
+} result;
+
+static double rss_now(void) {
+    FILE *f = fopen("/proc/self/statm", "r");
+    long pages = 0, res = 0;
+    if (f) {
+        if (fscanf(f, "%ld %ld", &pages, &res) != 2) res = 0;
+        fclose(f);
+    }
+    return (double)res * (double)sysconf(_SC_PAGESIZE);
+}
+
+static double rss_peak(void) {
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return ru.ru_maxrss * 1024.0;
+}
+
+/* Run s for `hours`, filling r. */
+static int timed_run(st_sim *s, double hours, result *r) {
+    st_error e = {0};
+    long st0 = st_sim_steps(s);
+    double t0 = cli_now(), cs = 0, tend = st_sim_time(s) + hours;
+    while (st_sim_time(s) < tend - 1e-9 && !st_sim_finished(s)) {
+        cs += st_sim_ncells(s);
+        if (st_sim_step(s, 1, NULL, &e)) return cli_fail("bench perf", &e);
+    }
+    r->wall = cli_now() - t0;
+    r->steps = st_sim_steps(s) - st0;
+    r->hours = r->steps * st_sim_dt(s);
+    r->cells = st_sim_ncells(s);
+    r->pairs = st_sim_npairs(s);
+    r->per_day = r->hours > 0 ? r->wall * 24.0 / r->hours : 0;
+    r->cell_steps_per_s = r->wall > 0 ? cs / r->wall : 0;
+    r->sim_mem = (double)st_sim_memory(s);
+    r->run_rss = rss_now();
+    r->peak_rss = rss_peak();
+    return 0;
+}
+
+/* The snapshot of a filled 10 x 10 tissue, tiled k x k, ending `hours` later. */
+static json_t *tile(json_t *snap, int k, double hours) {
+    json_t *out = json_deep_copy(snap);
+    json_t *c = json_object_get(out, "cells"), *c0 = json_object_get(snap, "cells");
+    json_t *scene = json_object_get(out, "scene"), *dom = json_object_get(scene, "domain");
+    double w = json_number_value(json_object_get(dom, "width")), d = json_number_value(json_object_get(dom, "depth"));
+    json_object_set_new(dom, "width", json_real(w * k));
+    json_object_set_new(dom, "depth", json_real(d * k));
+    json_t *lim = json_object_get(scene, "limits");
+    if (lim) json_object_set_new(lim, "max_cells", json_integer(10000000));
+    double t = json_number_value(json_object_get(out, "t"));
+    json_object_set_new(scene, "hours", json_real(t + hours + 1));
+    json_object_del(scene, "phases");
+    size_t n = json_array_size(json_object_get(c0, "id"));
+    long long maxid = 0;
+    for (size_t i = 0; i < n; i++) {
+        long long id = json_integer_value(json_array_get(json_object_get(c0, "id"), i));
+        if (id > maxid) maxid = id;
+    }
+    static const char *const cols[] = {"id", "type", "x", "y", "z", "vx", "vy", "vz", "age", "g1",
+                                       "attached", "anchor_x", "anchor_y", "sibling_index", NULL};
+    for (int q = 0; cols[q]; q++) {
+        json_t *src = json_object_get(c0, cols[q]);
+        if (!src) continue;
+        json_t *dst = json_array();
+        for (int ty = 0; ty < k; ty++)
+            for (int tx = 0; tx < k; tx++) {
+                long tile_no = (long)ty * k + tx;
+                for (size_t i = 0; i < n; i++) {
+                    json_t *v = json_array_get(src, i);
+                    const char *col = cols[q];
+                    if (!strcmp(col, "x") || !strcmp(col, "anchor_x"))
+                        json_array_append_new(dst, json_real(json_number_value(v) + tx * w));
+                    else if (!strcmp(col, "y") || !strcmp(col, "anchor_y"))
+                        json_array_append_new(dst, json_real(json_number_value(v) + ty * d));
+                    else if (!strcmp(col, "id"))
+                        json_array_append_new(dst, json_integer(json_integer_value(v) + tile_no * (maxid + 1)));
+                    else if (!strcmp(col, "sibling_index")) {
+                        json_int_t j = json_integer_value(v);
+                        json_array_append_new(dst, json_integer(j >= 0 ? j + tile_no * (json_int_t)n : -1));
+                    } else
+                        json_array_append_new(dst, json_copy(v));
+                }
+            }
+        json_object_set_new(c, cols[q], dst);
+    }
+    json_object_set_new(out, "next_id", json_integer((long long)k * k * (maxid + 1)));
+    return out;
+}
+
+/* One tiled base in a child process; the result comes back through a pipe. */
+static int run_base(json_t *snap, int k, double hours, result *r) {
+    int fd[2];
+    if (pipe(fd)) return -1;
+    fflush(NULL);
+    pid_t pid = fork();
+    if (pid < 0) return -1;
+    if (pid == 0) {
+        close(fd[0]);
+        result x;
+        memset(&x, 0, sizeof x);
+        json_t *t = tile(snap, k, hours);
+        st_error e = {0};
+        st_sim *s = st_sim_from_snapshot(t, NULL, &e);
+        json_decref(t);
+        json_decref(snap);
+        malloc_trim(0);
+        int rc = 1;
+        if (s && timed_run(s, hours, &x) == 0) rc = 0;
+        else if (!s) cli_fail("bench perf: tiled base", &e);
+        if (write(fd[1], &x, sizeof x) != (ssize_t)sizeof x) rc = 1;
+        _exit(rc);
+    }
+    close(fd[1]);
+    ssize_t got = read(fd[0], r, sizeof *r);
+    close(fd[0]);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    return got == (ssize_t)sizeof *r && WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : -1;
+}
+
 int cli_bench_perf(int argc, char **argv) {
-    fprintf(stderr, "stratum: bench perf is not built yet\n");
-    return 1;
+    int json = 0, quick = 0;
+    for (int i = 0; i < argc; i++) {
+        if (!strcmp(argv[i], "--json")) json = 1;
+        else if (!strcmp(argv[i], "--quick")) quick = 1;
+        else {
+            fprintf(stderr, "stratum: bench perf [--json] [--quick]\n");
+            return 2;
+        }
+    }
+    result res[4];
+    memset(res, 0, sizeof res);
+    st_error e = {0};
+    json_t *scene = st_scene_preset("paper-fill");
+    st_sim *s = st_sim_new(scene, -1, &e);
+    json_decref(scene);
+    if (!s) return cli_fail("bench perf", &e);
+    strcpy(res[0].name, "fill");
+    res[0].base = 10;
+    if (!json) fprintf(stderr, "bench perf: paper-fill, %s...\n", quick ? "100 h" : "504 h (21 days)");
+    /* The fill: timed from a fresh simulation to the protocol's end (or 100 h). */
+    {
+        double hours = quick ? 100 : st_sim_end_time(s) - st_sim_time(s);
+        if (timed_run(s, hours, &res[0])) return 1;
+    }
+    json_t *snap = st_sim_snapshot(s);
+    st_sim_free(s);
+    const int ks[3] = {1, 4, 10};
+    const double hrs[3] = {quick ? 0.5 : 2.0, quick ? 0.25 : 1.0, quick ? 0.1 : 0.5};
+    for (int q = 0; q < 3; q++) {
+        result *r = &res[q + 1];
+        snprintf(r->name, sizeof r->name, "base%d", 10 * ks[q]);
+        r->base = 10.0 * ks[q];
+        if (!json) fprintf(stderr, "bench perf: %s (%d x %d tiles), %g h...\n", r->name, ks[q], ks[q], hrs[q]);
+        result keep = *r;
+        if (run_base(snap, ks[q], hrs[q], r)) {
+            fprintf(stderr, "stratum: bench perf: case %s failed\n", r->name);
+            json_decref(snap);
+            return 1;
+        }
+        memcpy(r->name, keep.name, sizeof r->name);
+        r->base = keep.base;
+    }
+    json_decref(snap);
+    if (json) {
+        json_t *cases = json_array();
+        for (int q = 0; q < 4; q++) {
+            result *r = &res[q];
+            json_array_append_new(
+                cases, json_pack("{s:s, s:f, s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
+                                 r->name, "base_cd", r->base, "cells", r->cells, "pairs_per_step", (json_int_t)r->pairs,
+                                 "steps", (json_int_t)r->steps, "hours", r->hours, "wall_s", r->wall, "wall_s_per_day",
+                                 r->per_day, "cell_steps_per_s", r->cell_steps_per_s, "peak_rss_bytes", r->peak_rss,
+                                 "run_rss_bytes", r->run_rss, "sim_memory_bytes", r->sim_mem, "peak_rss_per_cell",
+                                 r->cells ? r->peak_rss / r->cells : 0, "run_rss_per_cell", r->cells ? r->run_rss / r->cells : 0,
+                                 "sim_memory_per_cell", r->cells ? r->sim_mem / r->cells : 0));
+        }
+        json_t *o = json_pack("{s:s, s:b, s:i, s:o}", "benchmark", "perf", "quick", quick, "threads", 1, "cases", cases);
+        char *txt = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(6));
+        printf("%s\n", txt);
+        free(txt);
+        json_decref(o);
+    } else {
+        printf("%-8s %6s %8s %9s %7s %8s %10s %11s %10s %10s %10s\n", "case", "base", "cells", "pairs", "steps", "wall_s",
+               "s/sim-day", "Mcellstep/s", "peakB/cell", "rssB/cell", "simB/cell");
+        for (int q = 0; q < 4; q++) {
+            result *r = &res[q];
+            printf("%-8s %6.0f %8d %9ld %7ld %8.2f %10.2f %11.3f %10.0f %10.0f %10.0f\n", r->name, r->base, r->cells,
+                   r->pairs, r->steps, r->wall, r->per_day, r->cell_steps_per_s / 1e6, r->cells ? r->peak_rss / r->cells : 0,
+                   r->cells ? r->run_rss / r->cells : 0, r->cells ? r->sim_mem / r->cells : 0);
+        }
+    }
+    return 0;
 }
