@@ -43,8 +43,14 @@ typedef struct {
     st_status rc;
     char msg[512];
     int n;
-    double *pos;
+    double *pos;             /* final positions, ordered by cell id (the array order changes with sorting) */
 } run_t;
+
+typedef struct { long long id; int idx; } id_idx;
+static int cmp_id_idx(const void *a, const void *b) {
+    long long x = ((const id_idx *)a)->id, y = ((const id_idx *)b)->id;
+    return (x > y) - (x < y);
+}
 
 static void set_num(json_t *scene, const char *path, double v) {
     json_t *j = json_real(v);
@@ -80,7 +86,16 @@ static st_status run_one(json_t *base, double hours, run_t *r, st_error *err) {
     snprintf(r->msg, sizeof r->msg, "%s", r->rc ? e.message : "");
     r->n = s->n;
     r->pos = malloc(sizeof(double) * 3 * (size_t)(s->n ? s->n : 1));
-    if (r->pos) memcpy(r->pos, s->pos, sizeof(double) * 3 * (size_t)s->n);
+    id_idx *ord = malloc(sizeof *ord * (size_t)(s->n ? s->n : 1));
+    if (r->pos && ord) {
+        for (int i = 0; i < s->n; i++) ord[i] = (id_idx){s->id[i], i};
+        qsort(ord, (size_t)s->n, sizeof *ord, cmp_id_idx);
+        for (int i = 0; i < s->n; i++) memcpy(r->pos + 3 * i, s->pos + 3 * ord[i].idx, 3 * sizeof(double));
+    } else {
+        free(r->pos);
+        r->pos = NULL;
+    }
+    free(ord);
     st_sim_free(s);
     return r->pos ? ST_OK : st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
 }

@@ -125,8 +125,14 @@ static void test_timing(void) {
              * of some step <= k reached 13 + g1 - 1, i.e. ages[i] + k*dt >= L. */
             for (int i = 0; i < n; i++) {
                 if (divided[i]) continue;
-                /* Find cell by id: parents keep their slots (daughters are appended). */
-                int now = s->age[i] < ages[i] + (k + 1) * 0.01 - 1e-6; /* age was reset */
+                /* Find the cell by id: the array order changes when cells are sorted by bin. */
+                int c = -1;
+                for (int q = 0; q < s->n; q++)
+                    if (s->id[q] == (long long)i) { /* the list gave cell i the id i */
+                        c = q;
+                        break;
+                    }
+                int now = c >= 0 && s->age[c] < ages[i] + (k + 1) * 0.01 - 1e-6; /* age was reset */
                 if (now) {
                     divided[i] = 1;
                     double L = 10 + g1s[i]; /* M + G1 + S + G2 */

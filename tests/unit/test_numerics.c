@@ -36,15 +36,31 @@ static void dist(const st_sim *a, const st_sim *b, double *rms, double *mx) {
         *rms = *mx = INFINITY;
         return;
     }
+    /* Match cells by id: the array order changes when cells are sorted by bin. */
+    int *bi = malloc(sizeof(int) * (size_t)(a->n ? a->n : 1));
+    for (int i = 0; i < a->n; i++) {
+        bi[i] = -1;
+        for (int j = 0; j < b->n; j++)
+            if (b->id[j] == a->id[i]) {
+                bi[i] = j;
+                break;
+            }
+        if (bi[i] < 0) {
+            free(bi);
+            *rms = *mx = INFINITY;
+            return;
+        }
+    }
     for (int i = 0; i < a->n; i++) {
         double e[3];
-        for (int k = 0; k < 3; k++) e[k] = a->pos[3 * i + k] - b->pos[3 * i + k];
+        for (int k = 0; k < 3; k++) e[k] = a->pos[3 * i + k] - b->pos[3 * bi[i] + k];
         e[0] -= w * round(e[0] / w);
         e[1] -= d * round(e[1] / d);
         double c = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
         s2 += c;
         if (c > m2) m2 = c;
     }
+    free(bi);
     *rms = sqrt(s2 / a->n);
     *mx = sqrt(m2);
 }
