@@ -490,7 +490,7 @@ void st_rhs(st_sim *s, const double *pos, double *vel) {
         pctx c;
         ctx_init(s, &c);
         double skin = s->nl.skin_set == 0 ? ST_NL_SKIN : s->nl.skin_set;
-        if (skin > 0 && (st_nlist_valid(s, pos) || st_nlist_build(s, pos, skin) == 0))
+        if (skin > 0 && (st_nlist_update(s, pos) || st_nlist_build(s, pos, skin) == 0))
             pairs_verlet(s, pos, vel, &c);
         else if (bins_build(s, pos) == 0)
             pairs_loop(s, pos, vel, &c, 0); /* the plain cell list (no list, or out of memory) */

@@ -127,6 +127,14 @@ typedef struct st_nlist {
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */
+    long repairs;            /* re-indexings after events (diagnostics) */
+    int no_repair;           /* tests: rebuild after every event instead */
+    /* Re-indexing scratch (st_nlist_update): */
+    int rcap;                /* capacity of map, ref2, start2, flag */
+    int *map, *start2, *nbr2, *xbuf;
+    double *ref2;
+    uint8_t *flag;
+    long ecap2, xcap;
     double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */
 } st_nlist;
 
@@ -239,6 +247,7 @@ double st_cycle_length(const st_params *p, double g1);
 /* neighbours.c */
 int st_nlist_build(st_sim *s, const double *pos, double skin);
 int st_nlist_valid(const st_sim *s, const double *pos);
+int st_nlist_update(st_sim *s, const double *pos);
 void st_nlist_free(st_nlist *nl);
 int st_nlist_reserve(st_nlist *nl, int n);
 int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, double rl);
