@@ -11,6 +11,13 @@
  *               integrator's, not the random re-placement's). The event step is
  *               1/120 h for bs23/sdirk2; euler at dt = 1/120/m projects every
  *               (shorter) step, as a user running euler at that dt would.
+ * rkc (RKC2) gets the same event steps as bs23/sdirk2.
+ * Timing: every run is repeated `repeats` times (3; 1 with quick) and the
+ * median wall time is reported with the min and max (the machine is shared;
+ * the runs are deterministic, and a repeat that differs is flagged). The
+ * statistics sampler is off inside the timed span (stats.interval beyond its
+ * end), so neither the Gershgorin bound nor the power-iteration estimate of a
+ * sample is charged to a method.
  * The reference is bs23 at tol 1e-9 (1e-8 with quick). Errors are per-cell
  * minimum-image distances to the reference at the end (RMS and max, CD). The
  * observed order between consecutive rows of a method is the slope of
@@ -38,7 +45,7 @@ static double now_s(void) {
 typedef struct {
     const char *method;
     double dt, tol;
-    double wall, rms, max, order;
+    double wall, wall_min, wall_max, rms, max, order;
     long evals, accepted, rejected;
     st_status rc;
     char msg[512];
@@ -64,39 +71,70 @@ static void set_str(json_t *scene, const char *path, const char *v) {
     json_decref(j);
 }
 
-/* Run one configuration of the scene for hours h; keeps the final positions. */
-static st_status run_one(json_t *base, double hours, run_t *r, st_error *err) {
+static int cmp_double(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Final positions of s ordered by cell id into pos (3n); -1 without memory. */
+static int positions_by_id(const st_sim *s, double *pos) {
+    id_idx *ord = malloc(sizeof *ord * (size_t)(s->n ? s->n : 1));
+    if (!ord) return -1;
+    for (int i = 0; i < s->n; i++) ord[i] = (id_idx){s->id[i], i};
+    qsort(ord, (size_t)s->n, sizeof *ord, cmp_id_idx);
+    for (int i = 0; i < s->n; i++) memcpy(pos + 3 * i, s->pos + 3 * ord[i].idx, 3 * sizeof(double));
+    free(ord);
+    return 0;
+}
+
+/* Run one configuration of the scene for hours h, `repeats` times; keeps the
+ * final positions (by id) and the median, min and max wall time. */
+static st_status run_one(json_t *base, double hours, int repeats, run_t *r, st_error *err) {
     json_t *sc = json_deep_copy(base);
     set_str(sc, "integrator.method", r->method);
     set_num(sc, "integrator.dt", r->dt);
     if (r->tol > 0) set_num(sc, "integrator.tol", r->tol);
-    json_t *si = json_object_get(json_object_get(sc, "stats"), "interval");
-    if (!si || json_number_value(si) < r->dt) set_num(sc, "stats.interval", fmax(r->dt, 0.25));
+    set_num(sc, "stats.interval", 2 * hours + 1); /* no sampling inside the timed span */
     json_object_del(sc, "hours");
-    st_error e = {0};
-    st_sim *s = st_sim_new(sc, -1, &e);
-    json_decref(sc);
-    if (!s) return st_error_set(err, e.code, e.field, "bench numerics: %s", e.message);
-    double w0 = now_s();
-    r->rc = st_sim_run_until(s, hours, &e);
-    r->wall = now_s() - w0;
-    r->evals = s->nevals;
-    r->accepted = s->accepted;
-    r->rejected = s->rejected;
-    snprintf(r->msg, sizeof r->msg, "%s", r->rc ? e.message : "");
-    r->n = s->n;
-    r->pos = malloc(sizeof(double) * 3 * (size_t)(s->n ? s->n : 1));
-    id_idx *ord = malloc(sizeof *ord * (size_t)(s->n ? s->n : 1));
-    if (r->pos && ord) {
-        for (int i = 0; i < s->n; i++) ord[i] = (id_idx){s->id[i], i};
-        qsort(ord, (size_t)s->n, sizeof *ord, cmp_id_idx);
-        for (int i = 0; i < s->n; i++) memcpy(r->pos + 3 * i, s->pos + 3 * ord[i].idx, 3 * sizeof(double));
-    } else {
-        free(r->pos);
-        r->pos = NULL;
+    double walls[16];
+    if (repeats < 1) repeats = 1;
+    if (repeats > 16) repeats = 16;
+    int k = 0;
+    for (; k < repeats; k++) {
+        st_error e = {0};
+        st_sim *s = st_sim_new(sc, -1, &e);
+        if (!s) {
+            json_decref(sc);
+            return st_error_set(err, e.code, e.field, "bench numerics: %s", e.message);
+        }
+        double w0 = now_s();
+        st_status rc = st_sim_run_until(s, hours, &e);
+        walls[k] = now_s() - w0;
+        if (k == 0) {
+            r->rc = rc;
+            r->evals = s->nevals;
+            r->accepted = s->accepted;
+            r->rejected = s->rejected;
+            snprintf(r->msg, sizeof r->msg, "%s", r->rc ? e.message : "");
+            r->n = s->n;
+            r->pos = malloc(sizeof(double) * 3 * (size_t)(s->n ? s->n : 1));
+            if (r->pos && positions_by_id(s, r->pos)) {
+                free(r->pos);
+                r->pos = NULL;
+            }
+        } else if (rc != r->rc || s->n != r->n || s->nevals != r->evals) {
+            snprintf(r->msg, sizeof r->msg, "repeat %d of %s gave a different run", k, r->method);
+            r->rc = ST_ERR_INVALID;
+        }
+        st_sim_free(s);
+        if (!r->pos) break;
     }
-    free(ord);
-    st_sim_free(s);
+    json_decref(sc);
+    if (k < 1) k = 1;
+    qsort(walls, (size_t)k, sizeof walls[0], cmp_double);
+    r->wall = k % 2 ? walls[k / 2] : 0.5 * (walls[k / 2 - 1] + walls[k / 2]);
+    r->wall_min = walls[0];
+    r->wall_max = walls[k - 1];
     return r->pos ? ST_OK : st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
 }
 
@@ -122,8 +160,9 @@ static void errors(run_t *r, const run_t *ref, double w, double d) {
 static json_t *jnum(double x) { return isfinite(x) ? json_real(x) : json_null(); }
 
 static json_t *run_json(const run_t *r) {
-    json_t *o = json_pack("{s:s, s:o, s:o, s:o, s:I, s:I, s:I, s:o, s:o, s:o, s:s}", "method", r->method, "dt",
-                          jnum(r->dt), "tol", r->tol > 0 ? json_real(r->tol) : json_null(), "wall_s", jnum(r->wall),
+    json_t *o = json_pack("{s:s, s:o, s:o, s:o, s:o, s:o, s:I, s:I, s:I, s:o, s:o, s:o, s:s}", "method", r->method,
+                          "dt", jnum(r->dt), "tol", r->tol > 0 ? json_real(r->tol) : json_null(), "wall_s", jnum(r->wall),
+                          "wall_min_s", jnum(r->wall_min), "wall_max_s", jnum(r->wall_max),
                           "evals", (json_int_t)r->evals, "accepted", (json_int_t)r->accepted, "rejected",
                           (json_int_t)r->rejected, "rms", jnum(r->rms), "max", jnum(r->max), "order", jnum(r->order),
                           "status", st_status_name(r->rc));
@@ -151,14 +190,15 @@ static void cost_at(const run_t *r, int nr, const char *method, double target, d
     }
 }
 
-static st_status bench_case(const char *name, json_t *scene, double hours, double event_dt, int quick,
+static st_status bench_case(const char *name, json_t *scene, double hours, double event_dt, int quick, int repeats,
                             json_t *out, st_error *err) {
     static const double euler_dt_off[] = {1.0 / 30, 1.0 / 60, 1.0 / 120, 1.0 / 240, 1.0 / 480, 1.0 / 960, 0};
     static const double euler_dt_mem[] = {1.0 / 120, 1.0 / 240, 1.0 / 480, 1.0 / 960, 0};
     static const double tol_bs[] = {1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 0};
     static const double tol_sd[] = {3e-2, 1e-2, 1e-3, 1e-4, 1e-5, 0};
+    static const double tol_rkc[] = {1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5, 1e-6, 0};
     const double *edt = event_dt > 1.0 / 120 + 1e-12 ? euler_dt_off : euler_dt_mem;
-    run_t runs[32];
+    run_t runs[40];
     int nr = 0;
     memset(runs, 0, sizeof runs);
     for (int k = 0; edt[k]; k++) {
@@ -173,9 +213,13 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
         if (quick && tol_sd[k] < 1e-4) continue;
         runs[nr++] = (run_t){.method = "sdirk2", .dt = event_dt, .tol = tol_sd[k]};
     }
+    for (int k = 0; tol_rkc[k]; k++) {
+        if (quick && tol_rkc[k] < 1e-5) continue;
+        runs[nr++] = (run_t){.method = "rkc", .dt = event_dt, .tol = tol_rkc[k]};
+    }
     run_t ref = {.method = "bs23", .dt = event_dt, .tol = quick ? 1e-8 : 1e-9};
-    st_status rc = run_one(scene, hours, &ref, err);
-    for (int k = 0; k < nr && !rc; k++) rc = run_one(scene, hours, &runs[k], err);
+    st_status rc = run_one(scene, hours, 1, &ref, err);
+    for (int k = 0; k < nr && !rc; k++) rc = run_one(scene, hours, repeats, &runs[k], err);
     if (rc) goto done;
     if (ref.rc) {
         rc = st_error_set(err, ST_ERR_UNSTABLE, "scene", "bench numerics: the reference run failed: %s", ref.msg);
@@ -202,7 +246,7 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     double ew, ee, bw = INFINITY, be = NAN;
     const char *best = "euler";
     cost_at(runs, nr, "euler", 1e-4, &ew, &ee);
-    static const char *const methods[] = {"euler", "bs23", "sdirk2", NULL};
+    static const char *const methods[] = {"euler", "bs23", "sdirk2", "rkc", NULL};
     json_t *at = json_object();
     for (int m = 0; methods[m]; m++) {
         double w, e;
@@ -214,8 +258,8 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
             best = methods[m];
         }
     }
-    json_t *c = json_pack("{s:s, s:f, s:f, s:{s:s, s:f, s:f, s:I, s:f}, s:o, s:{s:o, s:s, s:o, s:o}}", "name", name,
-                          "hours", hours, "event_dt", event_dt, "reference", "method", ref.method, "tol", ref.tol,
+    json_t *c = json_pack("{s:s, s:f, s:f, s:i, s:{s:s, s:f, s:f, s:I, s:f}, s:o, s:{s:o, s:s, s:o, s:o}}", "name",
+                          name, "hours", hours, "event_dt", event_dt, "repeats", repeats, "reference", "method", ref.method, "tol", ref.tol,
                           "dt", ref.dt, "evals", (json_int_t)ref.evals, "wall_s", ref.wall, "runs", rows, "at_rms_1e-4",
                           "cost", at, "best", best, "speedup_wall", jnum(ew / bw), "speedup_evals", jnum(ee / be));
     json_array_append_new(out, c);
@@ -284,7 +328,7 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
     json_t *v;
     int quick = options && json_is_true(json_object_get(options, "quick"));
     double hours = 2, bias_hours = quick ? 3 : 12;
-    int seeds = quick ? 4 : 8, bias = 1;
+    int seeds = quick ? 4 : 8, bias = 1, repeats = quick ? 1 : 3;
     if (options && (v = json_object_get(options, "hours"))) {
         if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48) {
             st_error_set(err, ST_ERR_INVALID, "options.hours", "'options.hours' must be in (0, 48]");
@@ -298,6 +342,13 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
             return NULL;
         }
         seeds = (int)json_integer_value(v);
+    }
+    if (options && (v = json_object_get(options, "repeats"))) {
+        if (!json_is_integer(v) || json_integer_value(v) < 1 || json_integer_value(v) > 16) {
+            st_error_set(err, ST_ERR_INVALID, "options.repeats", "'options.repeats' must be an integer in [1, 16]");
+            return NULL;
+        }
+        repeats = (int)json_integer_value(v);
     }
     if (options && (v = json_object_get(options, "bias_hours"))) {
         if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48) {
@@ -322,12 +373,12 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
         rc = st_phases_build(sc, &ph, &n, err);
         double edt = rc ? 0 : ph[0].p.dt;
         free(ph);
-        if (!rc) rc = bench_case("scene", sc, hours, edt, quick, cases, err);
+        if (!rc) rc = bench_case("scene", sc, hours, edt, quick, repeats, cases, err);
         json_decref(sc);
     } else {
         json_t *a = st_scene_preset("mechanics"), *b = st_scene_preset("mechanics-membrane");
-        rc = bench_case("events-off", a, hours, 0.25, quick, cases, err);
-        if (!rc) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, cases, err);
+        rc = bench_case("events-off", a, hours, 0.25, quick, repeats, cases, err);
+        if (!rc) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, repeats, cases, err);
         json_decref(a);
         json_decref(b);
     }

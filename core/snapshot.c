@@ -252,6 +252,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     for (size_t i = 0; i < ns; i++) {
         json_t *row = json_array_get(samples, i);
         double *v = &s->samples[i].t;
+        /* Rows of older snapshots are shorter (stability_margin_est came last): NaN = not recorded. */
         for (int k = 0; k < ST_NSAMPLE_FIELDS - 1; k++) v[k] = jget(json_array_get(row, (size_t)k));
     }
     s->nsamples = (int)ns;

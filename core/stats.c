@@ -7,7 +7,8 @@
 
 const char *const st_sample_names[ST_NSAMPLE_FIELDS] = {
     "t", "cells", "prolif", "diff", "attached", "attached_prolif", "deaths", "death_rate", "vx", "vy",
-    "vz", "speed", "basal_density", "stability_margin", "pairs", "clamps", "zero_dist", "rejected", NULL};
+    "vz", "speed", "basal_density", "stability_margin", "pairs", "clamps", "zero_dist", "rejected",
+    "stability_margin_est", NULL};
 
 /* The number of named fields (the last slot is a sentinel). */
 #define NFIELDS (ST_NSAMPLE_FIELDS - 1)
@@ -57,10 +58,33 @@ void st_stats_compute(st_sim *s, st_sample *o) {
     o->death_rate = (s->n && span > 0) ? o->deaths / s->n / span : 0;
     o->basal_density = o->attached_prolif * 100.0 / (s->P->width * s->P->depth);
     o->stability_margin = s->nsamples ? s->samples[s->nsamples - 1].stability_margin : 0;
+    o->stability_margin_est = s->nsamples ? s->samples[s->nsamples - 1].stability_margin_est : 0;
     o->pairs = (double)s->npairs;
     o->clamps = (double)s->clamps;
     o->zero_dist = (double)s->zero_dist;
     o->rejected = (double)s->rejected;
+}
+
+/* numerics: dt x a power-iteration estimate of the Jacobian's spectral radius
+ * (st_rho_power: ST_RHO_ITERS finite-difference products with st_rhs from the
+ * fixed start vector of the cell ids), on work vectors 1..4. Deterministic; the
+ * counters st_rhs touches are put back, so the state is as before. It
+ * approaches rho(J) from below (~96% after 20 iterations on the packed tissue),
+ * while stability_margin (Gershgorin) bounds it from above. */
+#define ST_RHO_ITERS 20
+static double margin_est(st_sim *s) {
+    if (!s->n) return 0;
+    size_t cap3 = 3 * (size_t)s->cap;
+    double *f0 = s->work + cap3, *v = f0 + cap3, *x = v + cap3, *f1 = x + cap3;
+    long nevals = s->nevals, npairs = s->npairs, clamps = s->clamps, zero = s->zero_dist;
+    st_rhs(s, s->pos, f0);
+    st_rho_start(s, v);
+    double rho = st_rho_power(s, s->pos, f0, ST_RHO_ITERS, v, x, f1);
+    s->nevals = nevals;
+    s->npairs = npairs;
+    s->clamps = clamps;
+    s->zero_dist = zero;
+    return s->P->dt * rho;
 }
 
 st_status st_stats_sample(st_sim *s) {
@@ -74,6 +98,7 @@ st_status st_stats_sample(st_sim *s) {
     st_sample o;
     st_stats_compute(s, &o);
     o.stability_margin = s->P->dt * st_lambda_max(s, s->pos);
+    o.stability_margin_est = margin_est(s);
     s->samples[s->nsamples++] = o;
     s->deaths_interval = 0;
     /* Next multiple of the interval after t. */
@@ -110,7 +135,7 @@ static json_t *sample_json(const st_sample *o) {
         /* Counts as integers, the rest as reals. */
         if (k >= 1 && k <= 6) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
         else if (k == 14 || k == 15 || k == 16 || k == 17) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
-        else json_object_set_new(j, st_sample_names[k], json_real(x));
+        else json_object_set_new(j, st_sample_names[k], isfinite(x) ? json_real(x) : json_null()); /* NaN: not in an old snapshot */
     }
     return j;
 }

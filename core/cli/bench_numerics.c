@@ -1,6 +1,7 @@
 /* bench_numerics.c -- `stratum bench numerics [--json] [--csv FILE] [--quick]
- * [--scene SCENE] [--hours H] [--seeds N] [--no-bias]`: the work-precision
- * report (core/numbench.c) as a table on stdout, JSON, and CSV. */
+ * [--scene SCENE] [--hours H] [--seeds N] [--repeats R] [--no-bias]`: the
+ * work-precision report (core/numbench.c) as a table on stdout, JSON, and CSV.
+ * Wall times are medians over R repeats (3; 1 with --quick). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -26,9 +27,11 @@ int cli_bench_numerics(int argc, char **argv) {
         else if (!strcmp(a, "--scene") && i + 1 < argc) scene_arg = argv[++i];
         else if (!strcmp(a, "--hours") && i + 1 < argc) json_object_set_new(opt, "hours", json_real(atof(argv[++i])));
         else if (!strcmp(a, "--seeds") && i + 1 < argc) json_object_set_new(opt, "seeds", json_integer(atoi(argv[++i])));
+        else if (!strcmp(a, "--repeats") && i + 1 < argc)
+            json_object_set_new(opt, "repeats", json_integer(atoi(argv[++i])));
         else {
             fprintf(stderr, "usage: stratum bench numerics [--json] [--csv FILE] [--quick] [--scene SCENE] [--hours H]\n"
-                            "                              [--seeds N] [--no-bias]\n");
+                            "                              [--seeds N] [--repeats R] [--no-bias]\n");
             json_decref(opt);
             return 2;
         }
@@ -49,16 +52,18 @@ int cli_bench_numerics(int argc, char **argv) {
         json_decref(r);
         return 1;
     }
-    if (cf) fprintf(cf, "case,method,dt,tol,wall_s,evals,accepted,rejected,rms,max,order,status\n");
+    if (cf) fprintf(cf, "case,method,dt,tol,wall_s,evals,accepted,rejected,rms,max,order,status,wall_min_s,wall_max_s\n");
     size_t i, k;
     json_t *c, *row;
     json_array_foreach(json_object_get(r, "cases"), i, c) {
         const char *cn = json_string_value(json_object_get(c, "name"));
         json_t *ref = json_object_get(c, "reference");
         if (!as_json) {
-            printf("\n== case %s: %g h, event step %.6g h; reference %s tol %g (%lld evaluations, %.2f s)\n", cn,
-                   num(c, "hours"), num(c, "event_dt"), json_string_value(json_object_get(ref, "method")), num(ref, "tol"),
-                   (long long)json_integer_value(json_object_get(ref, "evals")), num(ref, "wall_s"));
+            printf("\n== case %s: %g h, event step %.6g h; reference %s tol %g (%lld evaluations, %.2f s); "
+                   "wall = median of %lld runs\n",
+                   cn, num(c, "hours"), num(c, "event_dt"), json_string_value(json_object_get(ref, "method")),
+                   num(ref, "tol"), (long long)json_integer_value(json_object_get(ref, "evals")), num(ref, "wall_s"),
+                   (long long)json_integer_value(json_object_get(c, "repeats")));
             printf("%-7s %10s %8s %8s %7s %7s %6s %10s %10s %6s %s\n", "method", "dt(h)", "tol", "wall(s)", "evals",
                    "accept", "reject", "rms(CD)", "max(CD)", "order", "status");
         }
@@ -73,14 +78,20 @@ int cli_bench_numerics(int argc, char **argv) {
                        num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
                        num(row, "order"), st);
             if (cf)
-                fprintf(cf, "%s,%s,%.10g,%.3g,%.6g,%lld,%lld,%lld,%.6e,%.6e,%.4g,%s\n", cn, m, num(row, "dt"),
+                fprintf(cf, "%s,%s,%.10g,%.3g,%.6g,%lld,%lld,%lld,%.6e,%.6e,%.4g,%s,%.6g,%.6g\n", cn, m, num(row, "dt"),
                         num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
-                        num(row, "order"), st);
+                        num(row, "order"), st, num(row, "wall_min_s"), num(row, "wall_max_s"));
         }
         json_t *at = json_object_get(c, "at_rms_1e-4");
-        if (!as_json)
-            printf("at RMS 1e-4 CD: best %s, %.1fx faster than euler in wall time (%.1fx in force evaluations)\n",
+        if (!as_json) {
+            printf("at RMS 1e-4 CD (log-log interpolation between bracketing rows):");
+            const char *mk;
+            json_t *mc;
+            json_object_foreach(json_object_get(at, "cost"), mk, mc)
+                printf(" %s %.3f s / %.0f evals;", mk, num(mc, "wall_s"), num(mc, "evals"));
+            printf("\nat RMS 1e-4 CD: best %s, %.1fx faster than euler in wall time (%.1fx in force evaluations)\n",
                    json_string_value(json_object_get(at, "best")), num(at, "speedup_wall"), num(at, "speedup_evals"));
+        }
     }
     json_t *b = json_object_get(r, "dt_bias");
     if (b && !as_json) {

@@ -115,7 +115,8 @@ int main(void) {
     const double H = 0.5; /* span of the events-off checks, h */
 
     /* --- integrators are registered and named ------------------------------- */
-    CHECK(st_integrator_find("bs23") > 0 && st_integrator_find("sdirk2") > 0, "bs23 and sdirk2 are registered");
+    CHECK(st_integrator_find("bs23") > 0 && st_integrator_find("sdirk2") > 0 && st_integrator_find("rkc") > 0,
+          "bs23, sdirk2 and rkc are registered");
 
     /* --- the analytic Jacobian matches finite differences of st_rhs ------------ */
     {
@@ -188,12 +189,62 @@ int main(void) {
         }
         CHECK(mono && within, "sdirk2: max error decreases with the tolerance and stays below 5 x tol");
     }
+    {
+        const double tols[] = {1e-3, 1e-4, 1e-5, 1e-6};
+        double prev = INFINITY, rprev = INFINITY;
+        int mono = 1, within = 1;
+        for (int k = 0; k < 4; k++) {
+            st_sim *a = run_mech("rkc", 0.25, tols[k], H);
+            double r, m;
+            dist(a, ref, &r, &m);
+            printf("# rkc tol %g: rms %.3g max %.3g (max/tol %.2f), %ld evals, %ld rejected\n", tols[k], r, m, m / tols[k],
+                   a->nevals, a->rejected);
+            if (!(m < prev && r < rprev)) mono = 0;
+            if (!(m <= 10 * tols[k] && m >= 1e-3 * tols[k])) within = 0; /* global error: 1-5x the local tol */
+            prev = m;
+            rprev = r;
+            st_sim_free(a);
+        }
+        CHECK(mono, "rkc: RMS and max error decrease with the tolerance over three decades");
+        CHECK(within, "rkc: max error stays within [1e-3, 10] x tol for tol = 1e-3 .. 1e-6");
+    }
+
+    /* --- the power-iteration stiffness estimate against Gershgorin and euler ------- */
+    {
+        st_sim *s = make("mechanics", NULL, &e);
+        const st_sample o = s->samples[0];
+        long ev = s->nevals, cl = s->clamps;
+        double rho = o.stability_margin_est / s->P->dt;
+        CHECK(o.stability_margin_est > 0 && o.stability_margin_est <= o.stability_margin,
+              "packed tissue: 0 < stability_margin_est %.3f <= stability_margin (Gershgorin) %.3f (rho ~ %.1f /h)",
+              o.stability_margin_est, o.stability_margin, rho);
+        st_stats_sample(s);
+        CHECK(s->samples[1].stability_margin_est == o.stability_margin_est && s->nevals == ev && s->clamps == cl,
+              "stability_margin_est is deterministic and leaves the counters alone");
+        json_t *st = st_sim_stats_json(s, -1);
+        json_t *col = json_object_get(json_object_get(st, "series"), "stability_margin_est");
+        CHECK(json_array_size(col) == 2 && json_is_real(json_array_get(col, 0)), "stats series carry stability_margin_est");
+        json_decref(st);
+        st_sim_free(s);
+        /* euler at dt*rho_est = 3 (unstable: the stiff modes grow by |1 - dt lambda| > 1 per step)
+         * and at 1.2 (stable: rho_est <= rho, but within a few % of it). */
+        const double hi = 3.0 / rho, lo = 1.2 / rho;
+        st_sim *b = run_mech("bs23", 0.25, 1e-7, H), *u = run_mech("euler", hi, 0, H), *v = run_mech("euler", lo, 0, H);
+        double ru, rv, m;
+        dist(u, b, &ru, &m);
+        dist(v, b, &rv, &m);
+        printf("# euler dt = %.4g (dt*est 3): rms %.3g; dt = %.4g (dt*est 1.2): rms %.3g\n", hi, ru, lo, rv);
+        CHECK(rv < 3e-3 && all_finite(v), "euler at dt * est = 1.2 is stable (rms %.2g CD)", rv);
+        CHECK(!(ru < 5 * rv * hi / lo), "euler at dt * est = 3 is unstable: its error %.2g CD is %.0fx the first-order "
+              "scaling of the stable run's (%.2g)", ru, ru / (rv * hi / lo), rv * hi / lo);
+        st_sim_free(b), st_sim_free(u), st_sim_free(v);
+    }
     st_sim_free(ref);
 
     /* --- determinism and snapshots of the adaptive state ------------------------ */
     {
-        const char *const meth[] = {"bs23", "sdirk2"};
-        for (int k = 0; k < 2; k++) {
+        const char *const meth[] = {"bs23", "sdirk2", "rkc"};
+        for (int k = 0; k < 3; k++) {
             char a[64];
             snprintf(a, sizeof a, "integrator.method=\"%s\"", meth[k]);
             const char *kv[] = {a, "integrator.tol=1e-3", NULL};
@@ -263,9 +314,9 @@ int main(void) {
             CHECK(rc == ST_OK && all_finite(s), "%s: resumes at dt = %.3g h (%s)", names[k], small_dt[k], rc ? e2.message : "ok");
             st_sim_free(s);
 
-            st_sim *r[2];
-            const char *const meth[] = {"bs23", "sdirk2"};
-            for (int m = 0; m < 2; m++) {
+            st_sim *r[3];
+            const char *const meth[] = {"bs23", "sdirk2", "rkc"};
+            for (int m = 0; m < 3; m++) {
                 char a[64];
                 snprintf(a, sizeof a, "integrator.method=\"%s\"", meth[m]);
                 const char *kv[] = {a, "integrator.tol=1e-3", NULL};
@@ -278,8 +329,11 @@ int main(void) {
             double rms, mx;
             dist(r[0], r[1], &rms, &mx);
             CHECK(mx < 0.1 && rms < 0.01, "%s: bs23 and sdirk2 agree (rms %.2g, max %.2g CD)", names[k], rms, mx);
+            dist(r[2], r[0], &rms, &mx);
+            CHECK(mx < 0.1 && rms < 0.01, "%s: rkc agrees with bs23 (rms %.2g, max %.2g CD)", names[k], rms, mx);
             st_sim_free(r[0]);
             st_sim_free(r[1]);
+            st_sim_free(r[2]);
         }
     }
 
