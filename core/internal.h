@@ -87,6 +87,14 @@ typedef struct st_integrator {
 extern const st_integrator *const st_integrators[]; /* NULL-terminated. */
 int st_integrator_find(const char *name);           /* Index or -1. */
 
+/* integrator_rkc.c (numerics): spectral radius of the force Jacobian at pos by
+ * nonlinear power iteration with finite-difference products of st_rhs
+ * (iters evaluations; f0 = F(pos); v start vector, last iterate on return;
+ * x, f1 scratch; 3n each). An estimate from below. st_rho_start fills v with
+ * the fixed start vector derived from the cell ids. */
+double st_rho_power(st_sim *s, const double *pos, const double *f0, int iters, double *v, double *x, double *f1);
+void st_rho_start(const st_sim *s, double *v);
+
 /* ===== Statistics ======================================================== */
 
 typedef struct st_sample {
@@ -99,9 +107,10 @@ typedef struct st_sample {
     double pairs;
     double clamps, zero_dist;
     double rejected;
+    double stability_margin_est; /* dt x power-iteration estimate of rho(J); last, so old snapshots stay readable */
 } st_sample;
 
-#define ST_NSAMPLE_FIELDS 19 /* doubles in st_sample, t included */
+#define ST_NSAMPLE_FIELDS 20 /* doubles in st_sample, t included */
 extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
