@@ -36,7 +36,7 @@ $(B)/stratum: $(CLI_OBJ) $(B)/libstratum.a
 $(B)/stratumd: $(SRV_OBJ) $(B)/libstratum.a
 	$(CC) $(CFLAGS) -o $@ $^ $(LDLIBS_SRV) $(LDLIBS_CORE)
 
-$(B)/tests/%: tests/unit/%.c tests/unit/check.h $(B)/libstratum.a
+$(B)/tests/%: tests/unit/%.c $(wildcard tests/unit/*.h) $(B)/libstratum.a
 	@mkdir -p $(dir $@)
 	$(CC) $(CPPFLAGS) $(CFLAGS) -Itests/unit -o $@ $< $(B)/libstratum.a $(LDLIBS_CORE)
 

@@ -9,26 +9,10 @@
 
 #include "check.h"
 #include "internal.h"
+#include "scene_text.h"
 
-static json_t *sq(const char *text) {
-    char *b = strdup(text);
-    for (char *p = b; *p; p++)
-        if (*p == '\'') *p = '"';
-    json_error_t je;
-    json_t *j = json_loads(b, 0, &je);
-    if (!j) fprintf(stderr, "bad test JSON: %s (%s)\n", je.text, b);
-    free(b);
-    return j;
-}
 
-static st_sim *mk(const char *text) {
-    json_t *j = sq(text);
-    st_error err = {0};
-    st_sim *s = j ? st_sim_new(j, -1, &err) : NULL;
-    if (!s) fprintf(stderr, "scene rejected: %s (%s)\n", err.message, err.field);
-    json_decref(j);
-    return s;
-}
+static st_sim *mk(const char *text) { return mk_or_null(text); }
 
 /* Cycle-only scene with dt, the given cells and extra members. */
 static st_sim *cyc(double dt, const char *cells, const char *extra) {

@@ -7,29 +7,10 @@
 
 #include "check.h"
 #include "internal.h"
+#include "scene_text.h"
 
-static json_t *sq(const char *text) {
-    char *b = strdup(text);
-    for (char *p = b; *p; p++)
-        if (*p == '\'') *p = '"';
-    json_error_t je;
-    json_t *j = json_loads(b, 0, &je);
-    if (!j) fprintf(stderr, "bad test JSON: %s (%.200s)\n", je.text, b);
-    free(b);
-    return j;
-}
 
-static st_sim *mk(const char *text) {
-    json_t *j = sq(text);
-    st_error err = {0};
-    st_sim *s = j ? st_sim_new(j, -1, &err) : NULL;
-    json_decref(j);
-    if (!s) {
-        fprintf(stderr, "scene rejected: %s (%s)\n", err.message, err.field);
-        exit(2);
-    }
-    return s;
-}
+static st_sim *mk(const char *text) { return mk_or_exit(text); }
 
 /* A scene with the given top-level members and cells. */
 static st_sim *sc(const char *members, const char *cells) {
