@@ -320,60 +320,65 @@ typedef struct { long npairs, clamps, zero; } lawc;
 #endif
 
 KERNEL_CLONES
-static void law_block(long m, double *restrict DX, double *restrict DY, double *restrict DZ, double *restrict D2,
-                      double *restrict G, double *restrict INV, const lawp *restrict P) {
+static void law_block(long m, double *restrict DX, double *restrict DY, double *restrict DZ, double *restrict G,
+                      double *restrict INV, const lawp *restrict P, lawc *restrict out) {
     const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
     const double kk = P->k, lfloor = P->lfloor, alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
     const int rep = P->rep, adh = P->adh, paper = P->paper;
+    long npairs = 0, clamps = 0, zero = 0;
     for (long k = 0; k < m; k++) {
         double dx = DX[k], dy = DY[k], dz = DZ[k];
         dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
         dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
         double d2 = dx * dx + dy * dy + dz * dz;
+        npairs += !(d2 >= rc2);
+        int in = d2 < rc2, z0 = d2 == 0;
+        zero += z0;
         double dd = sqrt(d2);
-        double inv = d2 == 0 ? 1.0 : 1.0 / dd;
-        double sep = dd - 1.0;  /* l = 1 here; dividing pairs are masked out */
+        double inv = z0 ? 1.0 : 1.0 / dd;
+        double sep = dd - 1.0; /* l = 1 here; dividing pairs are masked out */
         double arg = 1.0 + sep; /* l_f = 1 */
-        arg = arg < lfloor ? lfloor : arg;
+        int cl = arg < lfloor;
+        arg = cl ? lfloor : arg;
         double gr = kk * fast_log(arg);
         double b = paper ? sep : 2.0 * sep, bc = b + cc;
         /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
         double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
         double ga = -alpha * (bc * e1 - cc * e2);
-        double g = sep < 0 ? (rep ? gr : 0.0) : (sep <= 1.0 && adh ? ga : 0.0);
-        /* Beyond the cut-off (or NaN) everything becomes an exact 0; complete
-         * overlap gets u = +e_z (from i to j > i, deterministically). */
-        int in = d2 < rc2;
+        int isrep = sep < 0, isadh = !isrep && sep <= 1.0;
+        clamps += in & isrep & cl & rep;
+        double g = isrep ? (rep ? gr : 0.0) : (isadh && adh ? ga : 0.0);
         G[k] = in ? g : 0.0;
         INV[k] = inv;
-        D2[k] = d2;
-        DX[k] = in ? dx : 0.0;
-        DY[k] = in ? dy : 0.0;
-        DZ[k] = in ? (d2 == 0 ? 1.0 : dz) : 0.0;
+        /* Outside the cut-off (or NaN) the components become 0 so that the
+         * zero force stays an exact zero; complete overlap gets u = +e_z. */
+        DX[k] = in && !z0 ? dx : 0.0;
+        DY[k] = in && !z0 ? dy : 0.0;
+        DZ[k] = in ? (z0 ? 1.0 : dz) : 0.0;
     }
+    out->npairs += npairs;
+    out->clamps += clamps;
+    out->zero += zero;
 }
 
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     st_nlist *nl = &s->nl;
     const long K = nl->kcap;
-    double *restrict DX = nl->kbuf, *restrict DY = DX + K, *restrict DZ = DY + K, *restrict D2 = DZ + K;
-    double *restrict G = D2 + K, *restrict INV = G + K;
+    double *restrict DX = nl->kbuf, *restrict DY = DX + K, *restrict DZ = DY + K, *restrict G = DZ + K;
+    double *restrict INV = G + K;
     const int *restrict start = nl->start, *restrict nbr = nl->nbr;
     const int *restrict sib = s->sib;
     const int n = s->n;
-    const double rc2 = c->rc2, lfloor = c->lfloor;
-    const double rare2 = 4.0 * lfloor * lfloor > 1e-300 ? 4.0 * lfloor * lfloor : 1e-300;
     lawp P = {c->w, c->d, c->hw, c->hd, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
-    long npairs = 0, zero = 0, clamps = 0;
+    lawc C = {0, 0, 0};
     int nsib = 0;
     for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
         int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
         const long k0 = start[i0], m = start[i1] - k0;
-        const int *restrict row = nbr + k0;
-        /* A. gather r_j - r_i in list order. */
         for (int i = i0; i < i1; i++) {
             const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
             const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
+            const int *restrict row = nbr + k0;
             for (long k = e0; k < e1; k++) {
                 const double *pj = pos + 3 * row[k];
                 DX[k] = pj[0] - xi;
@@ -381,20 +386,19 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
                 DZ[k] = pj[2] - zi;
             }
             int sj = sib[i];
-            if (sj > i) { /* the dividing pair goes through pair() below: mask it */
+            if (sj > i) { /* mask the dividing pair out of the law: d2 = inf */
                 nsib++;
                 for (long k = e0; k < e1; k++)
                     if (row[k] == sj) DX[k] = DY[k] = DZ[k] = INFINITY;
             }
         }
-        /* B. the law, vectorised. */
-        law_block(m, DX, DY, DZ, D2, G, INV, &P);
-        /* C. scatter, and the counters. */
+        law_block(m, DX, DY, DZ, G, INV, &P, &C);
         for (int i = i0; i < i1; i++) {
             const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
+            const int *restrict row = nbr + k0;
             double fxi = 0, fyi = 0, fzi = 0;
             for (long k = e0; k < e1; k++) {
-                double g = G[k], inv = INV[k], d2 = D2[k];
+                double g = G[k], inv = INV[k];
                 double fx = g * (DX[k] * inv), fy = g * (DY[k] * inv), fz = g * (DZ[k] * inv);
                 double *fj = f + 3 * row[k];
                 fxi += fx;
@@ -403,21 +407,17 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
                 fj[0] -= fx;
                 fj[1] -= fy;
                 fj[2] -= fz;
-                npairs += !(d2 >= rc2); /* NaN counts, as in pair() */
-                if (__builtin_expect(d2 < rare2, 0)) {
-                    zero += d2 == 0;
-                    if (c->rep && 1.0 + (sqrt(d2) - 1.0) < lfloor) clamps++;
-                }
             }
             f[3 * i] += fxi;
             f[3 * i + 1] += fyi;
             f[3 * i + 2] += fzi;
         }
     }
-    c->npairs = npairs;
-    c->clamps = clamps;
-    c->zero = zero;
-    /* Dividing pairs, with their rest length, after everything else. */
+    /* Dividing pairs, with their rest length, after everything else. The
+     * masked entries counted as beyond the cut-off; pair() counts them. */
+    c->npairs = C.npairs;
+    c->clamps = C.clamps;
+    c->zero = C.zero;
     if (nsib)
         for (int i = 0; i < n; i++)
             if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);

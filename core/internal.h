@@ -116,10 +116,11 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
-#define ST_NL_KCOLS 6      /* doubles per candidate in the kernel scratch: dx, dy, dz, d2, g, 1/d */
+#define ST_NL_KCOLS 5      /* doubles per candidate in the kernel scratch: dx, dy, dz, g, 1/d */
 #ifndef ST_NL_SKIN
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
 #endif
+#define ST_NL_HFAST 0.5    /* allowance of the cells of a dividing pair, CD */
 
 typedef struct st_nlist {
     int n;                   /* cells at the last build; -1 when invalid */
@@ -144,6 +145,9 @@ typedef struct st_nlist {
     double *ref2;
     uint8_t *flag;
     long ecap2, xcap;
+    double *h, *h2;          /* per-cell allowance at the build (cap), and repair scratch (rcap) */
+    int *xstart, *xrow;      /* build scratch: pairs of fast cells, by lower index */
+    long xrcap;
     double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */
 } st_nlist;
 

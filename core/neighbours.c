@@ -1,21 +1,24 @@
 /* neighbours.c -- the Verlet neighbour list behind st_rhs (see forces.c and
  * docs/performance.md).
  *
- * The list holds, for every cell i, the cells j > i whose minimum-image
- * distance was below rc + skin when it was built, in ascending order of j
- * (CSR layout: row i is nbr[start[i] .. start[i + 1])). It stays valid while
- * no cell has moved more than skin/2 from its position at the build (then
- * every pair closer than rc now is in the list, by the triangle inequality on
- * the torus) and the cells are the same cells in the same array slots (ids
- * compared one by one, so sloughing, division, re-sorting and restores all
- * invalidate it without any hook).
+ * Every cell i has an allowance h_i fixed at the build: skin/2, or
+ * ST_NL_HFAST for the cells of a dividing pair (they move fast while their
+ * rest length grows). The list holds, for every cell i, the cells j > i
+ * whose minimum-image distance at the build was below rc + h_i + h_j, in
+ * ascending order of j (CSR layout: row i is nbr[start[i] .. start[i + 1])).
+ * It stays valid while every cell is within h_i of its position at the build:
+ * then every pair closer than rc now is in the list (triangle inequality on
+ * the torus). The cells are checked to be the same cells in the same slots
+ * (ids compared one by one), so sloughing, division, sorting and restores are
+ * all noticed without hooks; sloughing and division are then repaired by
+ * re-indexing (st_nlist_update) rather than a rebuild.
  *
  * Determinism: the list only decides which candidate pairs are examined. The
  * force kernel skips candidates beyond the cut-off and accumulates the rest
  * in (i ascending, j ascending) order, so the forces are a function of the
- * positions and the array order alone, never of when the list was built:
- * a snapshot restored mid-run rebuilds its list at its first step and goes
- * on bit-identically. */
+ * positions and the array order alone, never of when or how the list was
+ * built: a snapshot restored mid-run builds its list at its first step and
+ * goes on bit-identically. */
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -46,6 +49,10 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->flag);
     free(nl->nbr2);
     free(nl->xbuf);
+    free(nl->xrow);
+    free(nl->xstart);
+    free(nl->h);
+    free(nl->h2);
     memset(nl, 0, sizeof *nl);
     nl->n = -1;
 }
@@ -53,7 +60,8 @@ void st_nlist_free(st_nlist *nl) {
 size_t st_nlist_memory(const st_nlist *nl) {
     return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 3 * 8) + (size_t)nl->ecap * 4 + (size_t)nl->bins_cap * 4 +
            (size_t)nl->kcap * ST_NL_KCOLS * 8 +
-           (size_t)nl->rcap * (4 + 3 * 8 + 4 + 1) + (size_t)nl->ecap2 * 4 + (size_t)nl->xcap * 4;
+           (size_t)nl->rcap * (4 + 3 * 8 + 4 + 1) + (size_t)nl->ecap2 * 4 + (size_t)nl->xcap * 4 +
+           (size_t)nl->xrcap * 4 + (size_t)nl->cap * (8 + 4) + (size_t)nl->rcap * 8;
 }
 
 /* Valid for these positions? O(n), no allocation. */
@@ -61,8 +69,7 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
     const st_nlist *nl = &s->nl;
     if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
     double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d;
-    double lim2 = 0.25 * nl->skin * nl->skin;
-    const double *ref = nl->ref;
+    const double *ref = nl->ref, *h = nl->h;
     const long long *rid = nl->ref_id, *id = s->id;
     int n = s->n, bad = 0;
     for (int i = 0; i < n; i++) {
@@ -70,24 +77,24 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
         dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
         dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
         double d2 = dx * dx + dy * dy + dz * dz;
-        /* !(d2 < lim2) also catches NaN positions: they force a rebuild, whose
+        /* !(d2 < h^2) also catches NaN positions: they force a rebuild, whose
          * binning clamps them, and the guard rejects the step anyway. */
-        bad |= !(d2 < lim2) | (id[i] != rid[i]);
+        bad |= !(d2 < h[i] * h[i]) | (id[i] != rid[i]);
     }
     return !bad;
 }
 
-/* Distinct bins around (bx, by, bz), the own bin included (periodic x, y),
- * in ascending order of bin index. */
-static int around(const st_nlist *nl, int bx, int by, int bz, int *out) {
+/* Distinct bins within `reach` bins of (bx, by, bz), the own bin included
+ * (periodic x, y), in ascending order of bin index. */
+static int around(const st_nlist *nl, int bx, int by, int bz, int reach, int *out) {
     int m = 0;
-    for (int dz = -1; dz <= 1; dz++) {
+    for (int dz = -reach; dz <= reach; dz++) {
         int z = bz + dz;
         if (z < 0 || z >= nl->nbz) continue;
-        for (int dy = -1; dy <= 1; dy++) {
-            int y = (by + dy + nl->nby) % nl->nby;
-            for (int dx = -1; dx <= 1; dx++) {
-                int x = (bx + dx + nl->nbx) % nl->nbx;
+        for (int dy = -reach; dy <= reach; dy++) {
+            int y = ((by + dy) % nl->nby + nl->nby) % nl->nby;
+            for (int dx = -reach; dx <= reach; dx++) {
+                int x = ((bx + dx) % nl->nbx + nl->nbx) % nl->nbx;
                 int b = (z * nl->nby + y) * nl->nbx + x, dup = 0;
                 for (int k = 0; k < m; k++) dup |= out[k] == b;
                 if (dup) continue;
@@ -101,6 +108,52 @@ static int around(const st_nlist *nl, int bx, int by, int bz, int *out) {
         }
     }
     return m;
+}
+
+/* Append pair (u, v) to the extra-pair buffer (lo, hi), growing it. */
+static int add_extra(st_nlist *nl, long *nx, int u, int v) {
+    if (2 * (*nx + 1) > nl->xcap) {
+        long cap = nl->xcap ? 2 * nl->xcap : 1024;
+        if (grow_((void **)&nl->xbuf, sizeof(int), cap)) return -1;
+        nl->xcap = cap;
+    }
+    nl->xbuf[2 * *nx] = u < v ? u : v;
+    nl->xbuf[2 * *nx + 1] = u < v ? v : u;
+    (*nx)++;
+    return 0;
+}
+
+/* Sort row [b0, b1) of a and drop repeats; returns the new end. */
+static long sort_row(int *a, long b0, long b1) {
+    for (long q = b0 + 1; q < b1; q++) {
+        int v = a[q];
+        long r = q;
+        while (r > b0 && a[r - 1] > v) {
+            a[r] = a[r - 1];
+            r--;
+        }
+        a[r] = v;
+    }
+    long w = b0;
+    for (long q = b0; q < b1; q++)
+        if (w == b0 || a[w - 1] != a[q]) a[w++] = a[q];
+    return w;
+}
+
+static int kernel_scratch(st_nlist *nl, int n) {
+    long mb = 0;
+    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
+        int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
+        long e = nl->start[i1] - nl->start[i0];
+        if (e > mb) mb = e;
+    }
+    if (mb + 8 > nl->kcap) {
+        long cap = nl->kcap ? nl->kcap : 256;
+        while (cap < mb + 8) cap *= 2;
+        if (grow_((void **)&nl->kbuf, ST_NL_KCOLS * sizeof(double), cap)) return -1;
+        nl->kcap = cap;
+    }
+    return 0;
 }
 
 /* The bin geometry shared by the list and the locality sort (sort.c): bins at
@@ -155,7 +208,8 @@ int st_nlist_reserve(st_nlist *nl, int n) {
     while (cap < n + 1) cap *= 2;
     if (grow_((void **)&nl->ref, 3 * sizeof(double), cap) || grow_((void **)&nl->ref_id, sizeof(long long), cap) ||
         grow_((void **)&nl->start, sizeof(int), cap + 1) || grow_((void **)&nl->bin_cells, sizeof(int), cap) ||
-        grow_((void **)&nl->cell_bin, sizeof(int), cap) || grow_((void **)&nl->bpos, 3 * sizeof(double), cap))
+        grow_((void **)&nl->cell_bin, sizeof(int), cap) || grow_((void **)&nl->bpos, 3 * sizeof(double), cap) ||
+        grow_((void **)&nl->h, sizeof(double), cap) || grow_((void **)&nl->xstart, sizeof(int), cap + 1))
         return -1;
     nl->cap = cap;
     return 0;
@@ -170,25 +224,61 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     const st_params *p = s->P;
     int n = s->n;
     nl->n = -1;
-    double rl = s->rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
+    double rc = s->rc, rl = rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
+    double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
     if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
-    const int nbx = nl->nbx, nby = nl->nby, nbz = nl->nbz;
+    const int nbx = nl->nbx, nby = nl->nby;
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
-    /* Positions in bin order: the inner loop reads them contiguously. */
+    double *h = nl->h;
+    for (int i = 0; i < n; i++) h[i] = s->sib[i] >= 0 ? hfast : 0.5 * skin;
+    /* Positions in bin order: the inner loops read them contiguously. */
     double *bp = nl->bpos;
     for (int jj = 0; jj < n; jj++) memcpy(bp + 3 * jj, pos + 3 * bc[jj], 3 * sizeof(double));
-    /* Row lengths are unknown before the search: cells in bin order, rows
-     * appended in cell order through a per-cell scratch start. */
+
+    /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast
+     * <= 2 rl), bucketed by their lower index. */
+    long nx = 0;
+    int around_b[125], m = 0, last_b = -1;
+    for (int f = 0; f < n; f++) {
+        if (h[f] == 0.5 * skin) continue;
+        int b = nl->cell_bin[f];
+        int mm = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 2, around_b);
+        double xf = pos[3 * f], yf = pos[3 * f + 1], zf = pos[3 * f + 2];
+        for (int k = 0; k < mm; k++)
+            for (int jj = bs[around_b[k]]; jj < bs[around_b[k] + 1]; jj++) {
+                int j = bc[jj];
+                if (j == f) continue;
+                double dx = bp[3 * jj] - xf, dy = bp[3 * jj + 1] - yf, dz = bp[3 * jj + 2] - zf;
+                dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+                dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+                double r = rc + h[f] + h[j], d2 = dx * dx + dy * dy + dz * dz;
+                if (d2 < r * r && !(d2 < rl2) && add_extra(nl, &nx, f, j)) return -1;
+            }
+    }
+    int *xs = nl->xstart;
+    memset(xs, 0, sizeof(int) * (size_t)(n + 1));
+    for (long e = 0; e < nx; e++) xs[nl->xbuf[2 * e] + 1]++;
+    for (int i = 0; i < n; i++) xs[i + 1] += xs[i];
+    /* The extra rows, by lower index (counting sort; start is the cursor,
+     * rewritten below). */
+    if (nx + 1 > nl->xrcap) {
+        long cap = nl->xrcap ? nl->xrcap : 1024;
+        while (cap < nx + 1) cap *= 2;
+        if (grow_((void **)&nl->xrow, sizeof(int), cap)) return -1;
+        nl->xrcap = cap;
+    }
+    int *xrow = nl->xrow;
+    for (int i = 0; i <= n; i++) nl->start[i] = xs[i];
+    for (long e = 0; e < nx; e++) xrow[nl->start[nl->xbuf[2 * e]]++] = nl->xbuf[2 * e + 1];
+
+    /* Rows: j > i within rl, then the extra pairs; sorted, repeats dropped. */
     long len = 0;
-    int around_b[27], m = 0, last_b = -1;
     int *start = nl->start;
-    /* First pass in bin order writes rows into place by cell index: the
-     * rows of cells are contiguous in index order, so visit cells by index. */
     for (int i = 0; i < n; i++) {
         start[i] = (int)len;
         int b = nl->cell_bin[i];
         if (b != last_b) { /* consecutive cells mostly share a bin (sort.c) */
-            m = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), around_b);
+            m = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 1, around_b);
             last_b = b;
         }
         double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
@@ -218,36 +308,19 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 len += dx * dx + dy * dy + dz * dz < rl2;
             }
         }
-        /* Sort the row (insertion: nearly sorted when cells are in bin order). */
-        int *row = nl->nbr;
-        for (long q = start[i] + 1; q < len; q++) {
-            int v = row[q];
-            long r = q;
-            while (r > start[i] && row[r - 1] > v) {
-                row[r] = row[r - 1];
-                r--;
-            }
-            row[r] = v;
+        int ne = xs[i + 1] - xs[i];
+        if (len + ne > nl->ecap) {
+            long cap = nl->ecap ? 2 * nl->ecap : 4096;
+            while (cap < len + ne) cap *= 2;
+            if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
+            nl->ecap = cap;
         }
+        for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
+        len = sort_row(nl->nbr, start[i], len);
     }
     start[n] = (int)len;
     nl->len = len;
-    (void)nbz;
-
-    /* Scratch of the kernel: the largest block of ST_NL_BLOCK rows. */
-    long mb = 0;
-    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
-        int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
-        long e = nl->start[i1] - nl->start[i0];
-        if (e > mb) mb = e;
-    }
-    if (mb + 8 > nl->kcap) {
-        long cap = nl->kcap ? nl->kcap : 256;
-        while (cap < mb + 8) cap *= 2;
-        if (grow_((void **)&nl->kbuf, ST_NL_KCOLS * sizeof(double), cap)) return -1;
-        nl->kcap = cap;
-    }
-
+    if (kernel_scratch(nl, n)) return -1;
     memcpy(nl->ref, pos, 3 * sizeof(double) * (size_t)n);
     memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
     nl->rc = s->rc;
@@ -263,23 +336,22 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
  *
  * Sloughing (swap-remove) and division (append) change a few array slots
  * every few steps; rebuilding the whole list for them would cost more than
- * the force evaluations in between, and at 100 x 100 CD there are events in
- * every step. Instead the list is re-indexed: surviving pairs are mapped to
- * the cells' new slots, pairs with removed cells dropped, and a daughter born
- * since the build inherits its parent's reference position and candidates
- * (the parent, the parent's neighbours, and daughters of those). The result
- * is again a superset of every pair within rc + skin at the reference
- * positions, rows ascending: what the kernel needs, and the forces are the
- * same bits as after a fresh build. Falls back to a rebuild (returns 0) when
- * many slots changed, a new cell has no surviving parent, or a cell moved
- * more than skin/2. */
+ * the force evaluations in between, and in a 100 x 100 CD tissue there are
+ * events in every step. Instead the list is re-indexed: surviving pairs are
+ * mapped to the cells' new slots, pairs with removed cells dropped, and a cell
+ * born since the build gets the allowance ST_NL_HFAST around its current
+ * position and every cell within rc + h_b + h_c of it (a brute-force pass,
+ * O(n) per newborn). The result again satisfies the list's invariant, so the
+ * forces are the same bits as after a fresh build. Falls back to a rebuild
+ * (returns 0) when many slots changed (the locality sort) or a cell moved
+ * beyond its allowance. */
 
 #define REPAIR_MAX 4096 /* changed slots beyond which a rebuild is cheaper */
 
 static int repair_reserve(st_nlist *nl, long entries) {
     if (nl->cap > nl->rcap) {
         if (grow_((void **)&nl->map, sizeof(int), nl->cap) || grow_((void **)&nl->ref2, 3 * sizeof(double), nl->cap) ||
-            grow_((void **)&nl->start2, sizeof(int), nl->cap + 1) || grow_((void **)&nl->flag, 1, nl->cap))
+            grow_((void **)&nl->start2, sizeof(int), nl->cap + 1) || grow_((void **)&nl->h2, sizeof(double), nl->cap))
             return -1;
         nl->rcap = nl->cap;
     }
@@ -301,30 +373,31 @@ int st_nlist_update(st_sim *s, const double *pos) {
     if (nl->no_repair) return 0;
     const long long *id = s->id, *rid = nl->ref_id;
     /* Changed slots: new slots whose id is not the old one, and old ones. */
+    static const int LIM = REPAIR_MAX;
     int cn[REPAIR_MAX], co[REPAIR_MAX], ncn = 0, nco = 0;
     int mn = n < no ? n : no;
     for (int a = 0; a < mn; a++)
         if (id[a] != rid[a]) {
-            if (ncn >= REPAIR_MAX) return 0;
+            if (ncn >= LIM) return 0;
             cn[ncn++] = a;
             co[nco++] = a;
         }
     for (int a = mn; a < n; a++) {
-        if (ncn >= REPAIR_MAX) return 0;
+        if (ncn >= LIM) return 0;
         cn[ncn++] = a;
     }
     for (int a = mn; a < no; a++) {
-        if (nco >= REPAIR_MAX) return 0;
+        if (nco >= LIM) return 0;
         co[nco++] = a;
     }
-    if (ncn > n / 4 + 8) return 0; /* e.g. after the locality sort */
-    if (nl->cap < n + 1 && st_nlist_reserve(nl, n)) return 0;
-    if (repair_reserve(nl, 0)) return 0;
+    if (ncn == 0 && nco == 0) return 0; /* same cells: a cell moved too far */
+    if (ncn > n / 4 + 8) return 0;      /* e.g. after the locality sort */
+    if (st_nlist_reserve(nl, n) || repair_reserve(nl, 0)) return 0;
     int *map = nl->map;
     for (int a = 0; a < no; a++) map[a] = a < n ? a : -1;
-    /* Match changed old slots to changed new slots by id (few of each). */
-    int born[REPAIR_MAX], bpar[REPAIR_MAX], nborn = 0; /* new slot, parent's old slot */
     for (int q = 0; q < nco; q++) map[co[q]] = -1;
+    /* Match changed old slots to changed new slots by id (few of each). */
+    int born[REPAIR_MAX], nborn = 0;
     for (int p = 0; p < ncn; p++) {
         int b = cn[p], found = -1;
         for (int q = 0; q < nco && found < 0; q++)
@@ -332,89 +405,56 @@ int st_nlist_update(st_sim *s, const double *pos) {
         if (found >= 0) map[found] = b;
         else born[nborn++] = b;
     }
-    /* A born cell's parent: its sibling, which must be a surviving old cell. */
-    for (int k = 0; k < nborn; k++) {
-        int pn = s->sib[born[k]], pa = -1;
-        if (pn < 0 || pn >= n) return 0;
-        if (pn < no && map[pn] == pn) pa = pn;
-        else
-            for (int q = 0; q < nco && pa < 0; q++)
-                if (map[co[q]] == pn) pa = co[q];
-        if (pa < 0) return 0;
-        bpar[k] = pa;
-    }
-    /* New reference positions and the displacement check. */
-    double *ref2 = nl->ref2;
+    /* New reference positions and allowances; newborns start here. */
+    double *ref2 = nl->ref2, *h2 = nl->h2, hfast = ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin;
     for (int a = 0; a < no; a++)
-        if (map[a] >= 0) memcpy(ref2 + 3 * map[a], nl->ref + 3 * a, 3 * sizeof(double));
-    for (int k = 0; k < nborn; k++) memcpy(ref2 + 3 * born[k], nl->ref + 3 * bpar[k], 3 * sizeof(double));
+        if (map[a] >= 0) {
+            memcpy(ref2 + 3 * map[a], nl->ref + 3 * a, 3 * sizeof(double));
+            h2[map[a]] = nl->h[a];
+        }
+    for (int k = 0; k < nborn; k++) {
+        memcpy(ref2 + 3 * born[k], pos + 3 * born[k], 3 * sizeof(double));
+        h2[born[k]] = hfast;
+    }
+    double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d, rc = nl->rc;
     {
-        double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d, lim2 = 0.25 * nl->skin * nl->skin;
         int bad = 0;
         for (int i = 0; i < n; i++) {
             double dx = pos[3 * i] - ref2[3 * i], dy = pos[3 * i + 1] - ref2[3 * i + 1], dz = pos[3 * i + 2] - ref2[3 * i + 2];
             dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
             dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-            bad |= !(dx * dx + dy * dy + dz * dz < lim2);
+            bad |= !(dx * dx + dy * dy + dz * dz < h2[i] * h2[i]);
         }
         if (bad) return 0;
     }
-    /* Parents' neighbourhoods (old slots), collected in one pass. */
-    uint8_t *flag = nl->flag;
-    memset(flag, 0, (size_t)no);
-    for (int k = 0; k < nborn; k++) flag[bpar[k]] = 1;
+    /* Newborns' pairs, brute force against every cell (other newborns too). */
+    long nx = 0;
+    for (int k = 0; k < nborn; k++) {
+        int b = born[k];
+        const double *rb = ref2 + 3 * b;
+        for (int c = 0; c < n; c++) {
+            if (c == b) continue;
+            double dx = ref2[3 * c] - rb[0], dy = ref2[3 * c + 1] - rb[1], dz = ref2[3 * c + 2] - rb[2];
+            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+            double r = rc + h2[b] + h2[c];
+            if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, c)) return 0;
+        }
+    }
     /* Count the new rows. */
     int *cnt = nl->start2;
     memset(cnt, 0, sizeof(int) * (size_t)(n + 1));
     const int *st = nl->start, *nb = nl->nbr;
-    long npn = 0;
     for (int a = 0; a < no; a++) {
         int a2 = map[a];
+        if (a2 < 0) continue;
         for (int k = st[a]; k < st[a + 1]; k++) {
-            int j = nb[k], j2 = map[j];
-            if (a2 >= 0 && j2 >= 0) cnt[a2 < j2 ? a2 : j2]++;
-            npn += flag[a] | flag[j];
+            int j2 = map[nb[k]];
+            if (j2 >= 0) cnt[a2 < j2 ? a2 : j2]++;
         }
     }
-    /* Born cells' candidates (new slots, lo < hi): the parent, the parent's
-     * surviving neighbours, and born cells whose parents are neighbours. */
-    long need = 2 * (npn + nborn + (long)nborn * nborn) + 16;
-    if (need > nl->xcap) {
-        long cap = nl->xcap ? nl->xcap : 1024;
-        while (cap < need) cap *= 2;
-        if (grow_((void **)&nl->xbuf, sizeof(int), cap)) return 0;
-        nl->xcap = cap;
-    }
-    int *extra = nl->xbuf;
-    long nextra = 0;
-#define ADD_PAIR(u_, v_)                                                                                               \
-    do {                                                                                                               \
-        int u = (u_), v = (v_);                                                                                        \
-        extra[2 * nextra] = u < v ? u : v;                                                                             \
-        extra[2 * nextra + 1] = u < v ? v : u;                                                                         \
-        nextra++;                                                                                                      \
-    } while (0)
-    for (int k = 0; k < nborn; k++) ADD_PAIR(born[k], map[bpar[k]]);
-    if (npn)
-        for (int a = 0; a < no; a++)
-            for (int k = st[a]; k < st[a + 1]; k++) {
-                int j = nb[k];
-                if (!(flag[a] | flag[j])) continue;
-                for (int q = 0; q < nborn; q++) {
-                    int other = bpar[q] == a ? j : (bpar[q] == j ? a : -1);
-                    if (other >= 0 && map[other] >= 0) ADD_PAIR(born[q], map[other]);
-                }
-            }
-    for (int q = 0; q < nborn; q++)
-        for (int r = q + 1; r < nborn; r++) {
-            int pq = bpar[q], pr = bpar[r], near = pq == pr;
-            int lo = pq < pr ? pq : pr, hi = pq < pr ? pr : pq;
-            for (int k = st[lo]; k < st[lo + 1] && !near; k++) near = nb[k] == hi;
-            if (near) ADD_PAIR(born[q], born[r]);
-        }
-#undef ADD_PAIR
-    for (long e = 0; e < nextra; e++) cnt[extra[2 * e]]++;
-    /* Prefix sums into start2 (cnt aliases start2: shift). */
+    const int *extra = nl->xbuf;
+    for (long e = 0; e < nx; e++) cnt[extra[2 * e]]++;
     long tot = 0;
     for (int r = 0; r < n; r++) {
         int c = cnt[r];
@@ -423,8 +463,8 @@ int st_nlist_update(st_sim *s, const double *pos) {
     }
     cnt[n] = (int)tot;
     if (repair_reserve(nl, tot + 8)) return 0;
-    /* Fill, through a cursor per row (cell_bin is free between builds). */
-    int *dst = nl->nbr2, *cur = nl->cell_bin; /* cell_bin is free between builds */
+    /* Fill through a cursor per row (cell_bin is free between builds). */
+    int *dst = nl->nbr2, *cur = nl->cell_bin;
     for (int r = 0; r < n; r++) cur[r] = cnt[r];
     for (int a = 0; a < no; a++) {
         int a2 = map[a];
@@ -436,28 +476,17 @@ int st_nlist_update(st_sim *s, const double *pos) {
             else dst[cur[j2]++] = a2;
         }
     }
-    for (long e = 0; e < nextra; e++) {
-        int lo = extra[2 * e], hi = extra[2 * e + 1];
-        dst[cur[lo]++] = hi;
-    }
-    /* Sort rows and drop duplicates (a born cell's candidate can come twice). */
-    long w = 0;
+    for (long e = 0; e < nx; e++) dst[cur[extra[2 * e]]++] = extra[2 * e + 1];
+    /* Sort rows, drop repeats (a newborn pair is found from both ends). */
+    long wr = 0;
     for (int r = 0; r < n; r++) {
-        int b0 = cnt[r], b1 = cnt[r + 1];
-        for (int q = b0 + 1; q < b1; q++) {
-            int v = dst[q], t = q;
-            while (t > b0 && dst[t - 1] > v) {
-                dst[t] = dst[t - 1];
-                t--;
-            }
-            dst[t] = v;
-        }
-        long w0 = w;
-        for (int q = b0; q < b1; q++)
-            if (w == w0 || dst[w - 1] != dst[q]) dst[w++] = dst[q];
-        cnt[r] = (int)w0;
+        long b0 = cnt[r], b1 = cnt[r + 1];
+        long e = sort_row(dst, b0, b1);
+        cnt[r] = (int)wr;
+        if (wr != b0) memmove(dst + wr, dst + b0, sizeof(int) * (size_t)(e - b0));
+        wr += e - b0;
     }
-    cnt[n] = (int)w;
+    cnt[n] = (int)wr;
     /* Swap in. */
     int *t1 = nl->nbr;
     nl->nbr = nl->nbr2;
@@ -471,25 +500,22 @@ int st_nlist_update(st_sim *s, const double *pos) {
     double *t4 = nl->ref;
     nl->ref = nl->ref2;
     nl->ref2 = t4;
+    double *t5 = nl->h;
+    nl->h = nl->h2;
+    nl->h2 = t5;
+    /* The swapped-out buffers are sized by rcap, the swapped-in by cap: keep
+     * them equal. */
+    if (nl->rcap != nl->cap) {
+        nl->n = -1;
+        return 0;
+    }
     memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
-    nl->len = w;
+    nl->len = wr;
     nl->n = n;
     nl->repairs++;
-    /* Kernel scratch for the largest block. */
-    long mb = 0;
-    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
-        int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
-        long e = nl->start[i1] - nl->start[i0];
-        if (e > mb) mb = e;
-    }
-    if (mb + 8 > nl->kcap) {
-        long cap = nl->kcap ? nl->kcap : 256;
-        while (cap < mb + 8) cap *= 2;
-        if (grow_((void **)&nl->kbuf, ST_NL_KCOLS * sizeof(double), cap)) {
-            nl->n = -1;
-            return 0;
-        }
-        nl->kcap = cap;
+    if (kernel_scratch(nl, n)) {
+        nl->n = -1;
+        return 0;
     }
     return 1;
 }

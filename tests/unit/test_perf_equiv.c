@@ -263,5 +263,26 @@ int main(void) {
         check_equivalence(s, "paper-fill at 150 h");
         st_sim_free(s);
     }
+    /* Re-indexing after sloughing and division gives the same run, bit for
+     * bit, as rebuilding the list after every event. */
+    {
+        st_sim *r[2];
+        for (int k = 0; k < 2; k++) {
+            json_t *sc = st_scene_preset("paper-base");
+            r[k] = st_sim_new(sc, -1, &e);
+            json_decref(sc);
+            if (!r[k]) break;
+            r[k]->nl.no_repair = k;
+            st_sim_run_until(r[k], 60.0, &e);
+        }
+        if (r[0] && r[1]) {
+            CHECK(r[0]->n == r[1]->n && same_bits(r[0]->pos, r[1]->pos, 3 * r[0]->n),
+                  "repaired list (%ld repairs, %ld builds) and rebuilt list (%ld builds): identical cells after 60 h",
+                  r[0]->nl.repairs, r[0]->nl.builds, r[1]->nl.builds);
+            CHECK(r[0]->nl.repairs > 0 && r[1]->nl.repairs == 0, "the repair path was exercised");
+        }
+        st_sim_free(r[0]);
+        st_sim_free(r[1]);
+    }
     return CHECK_DONE();
 }
