@@ -320,8 +320,8 @@ typedef struct { long npairs, clamps, zero; } lawc;
 #endif
 
 KERNEL_CLONES
-static void law_block(long m, double *restrict DX, double *restrict DY, double *restrict DZ, double *restrict G,
-                      double *restrict INV, const lawp *restrict P, lawc *restrict out) {
+static void law_block(long m, double *restrict DX, double *restrict DY, double *restrict DZ,
+                      const lawp *restrict P, lawc *restrict out) {
     const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
     const double kk = P->k, lfloor = P->lfloor, alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
     const int rep = P->rep, adh = P->adh, paper = P->paper;
@@ -348,13 +348,12 @@ static void law_block(long m, double *restrict DX, double *restrict DY, double *
         int isrep = sep < 0, isadh = !isrep && sep <= 1.0;
         clamps += in & isrep & cl & rep;
         double g = isrep ? (rep ? gr : 0.0) : (isadh && adh ? ga : 0.0);
-        G[k] = in ? g : 0.0;
-        INV[k] = inv;
-        /* Outside the cut-off (or NaN) the components become 0 so that the
-         * zero force stays an exact zero; complete overlap gets u = +e_z. */
-        DX[k] = in && !z0 ? dx : 0.0;
-        DY[k] = in && !z0 ? dy : 0.0;
-        DZ[k] = in ? (z0 ? 1.0 : dz) : 0.0;
+        /* The force on i: g u. Outside the cut-off (or NaN) it is an exact
+         * 0; complete overlap gets u = +e_z (from i to j > i). */
+        double ux = z0 ? 0.0 : dx * inv, uy = z0 ? 0.0 : dy * inv, uz = z0 ? 1.0 : dz * inv;
+        DX[k] = in ? g * ux : 0.0;
+        DY[k] = in ? g * uy : 0.0;
+        DZ[k] = in ? g * uz : 0.0;
     }
     out->npairs += npairs;
     out->clamps += clamps;
@@ -364,8 +363,7 @@ static void law_block(long m, double *restrict DX, double *restrict DY, double *
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     st_nlist *nl = &s->nl;
     const long K = nl->kcap;
-    double *restrict DX = nl->kbuf, *restrict DY = DX + K, *restrict DZ = DY + K, *restrict G = DZ + K;
-    double *restrict INV = G + K;
+    double *restrict DX = nl->kbuf, *restrict DY = DX + K, *restrict DZ = DY + K;
     const int *restrict start = nl->start, *restrict nbr = nl->nbr;
     const int *restrict sib = s->sib;
     const int n = s->n;
@@ -392,14 +390,13 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
                     if (row[k] == sj) DX[k] = DY[k] = DZ[k] = INFINITY;
             }
         }
-        law_block(m, DX, DY, DZ, G, INV, &P, &C);
+        law_block(m, DX, DY, DZ, &P, &C);
         for (int i = i0; i < i1; i++) {
             const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
             const int *restrict row = nbr + k0;
             double fxi = 0, fyi = 0, fzi = 0;
             for (long k = e0; k < e1; k++) {
-                double g = G[k], inv = INV[k];
-                double fx = g * (DX[k] * inv), fy = g * (DY[k] * inv), fz = g * (DZ[k] * inv);
+                double fx = DX[k], fy = DY[k], fz = DZ[k];
                 double *fj = f + 3 * row[k];
                 fxi += fx;
                 fyi += fy;

@@ -116,7 +116,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
-#define ST_NL_KCOLS 5      /* doubles per candidate in the kernel scratch: dx, dy, dz, g, 1/d */
+#define ST_NL_KCOLS 3      /* doubles per candidate in the kernel scratch: r_j - r_i, then F_ij */
 #ifndef ST_NL_SKIN
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
 #endif
@@ -267,7 +267,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
 
 /* sort.c: re-order the cells by bin (locality); every per-cell array and the
  * sibling links follow. Called by st_sim_step_one at fixed step counts. */
-#define ST_SORT_EVERY 64   /* steps between sorts */
+#define ST_SORT_EVERY 256  /* steps between sorts */
 #define ST_SORT_MIN 256    /* cells below which the order is never changed */
 int st_cells_sort(st_sim *s);
 size_t st_nlist_memory(const st_nlist *nl);
