@@ -293,8 +293,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 else hi = mid;
             }
             if (len + (e1 - lo) > nl->ecap) {
-                long cap = nl->ecap ? 2 * nl->ecap : 4096;
-                while (cap < len + (e1 - lo)) cap *= 2;
+                long cap = nl->ecap ? nl->ecap + nl->ecap / 2 : 4096; /* 1.5x: the list is most of the memory */
+                while (cap < len + (e1 - lo)) cap += cap / 2;
                 if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
                 nl->ecap = cap;
             }
@@ -310,8 +310,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         }
         int ne = xs[i + 1] - xs[i];
         if (len + ne > nl->ecap) {
-            long cap = nl->ecap ? 2 * nl->ecap : 4096;
-            while (cap < len + ne) cap *= 2;
+            long cap = nl->ecap ? nl->ecap + nl->ecap / 2 : 4096; /* 1.5x: the list is most of the memory */
+            while (cap < len + ne) cap += cap / 2;
             if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
             nl->ecap = cap;
         }
@@ -357,7 +357,7 @@ static int repair_reserve(st_nlist *nl, long entries) {
     }
     if (entries > nl->ecap2) {
         long cap = nl->ecap2 ? nl->ecap2 : 4096;
-        while (cap < entries) cap *= 2;
+        while (cap < entries) cap += cap / 2;
         if (grow_((void **)&nl->nbr2, sizeof(int), cap)) return -1;
         nl->ecap2 = cap;
     }

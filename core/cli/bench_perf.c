@@ -3,14 +3,16 @@
  *
  * Cases, each on one thread:
  *   fill     paper-fill for its 21 simulated days (--quick: 100 h);
- *   base10   the filled 10 x 10 CD tissue run on for 2 h (--quick: 0.5 h);
- *   base40   the filled tissue tiled 4 x 4 into a 40 x 40 CD base, 1 h (0.25 h);
+ *   base10   the filled 10 x 10 CD tissue run on for 10 h (--quick: 2 h);
+ *   base40   the filled tissue tiled 4 x 4 into a 40 x 40 CD base, 2 h (0.5 h);
  *   base100  tiled 10 x 10 into a 100 x 100 CD base, 0.5 h (0.1 h).
  * Tiling copies every cell (position, type, age, G1, attachment and anchor)
  * into each tile with new unique ids; dividing pairs stay pairs within their
- * tile. The bases continue under the fill's parameters (pinned).
+ * tile. The bases continue under the fill's parameters (pinned), after 4
+ * untimed warm-up steps (the neighbour list's first build).
  * For each case: cells, pair interactions per step (at the end), steps, wall
- * seconds, wall seconds per simulated day, cell-steps per second, and memory:
+ * seconds (and CPU seconds: the machine may be shared), wall seconds per
+ * simulated day, cell-steps per wall and per CPU second, and memory:
  * peak RSS (getrusage, which includes building the tiled tissue from JSON),
  * RSS while stepping (after the JSON is freed), and st_sim_memory, each per
  * cell. The bases run in a child process each, so that their RSS is theirs. */
@@ -29,7 +31,7 @@ typedef struct {
     double base;                /* CD */
     int cells;
     long pairs, steps;
-    double hours, wall, per_day, cell_steps_per_s;
+    double hours, wall, cpu, per_day, cell_steps_per_s, cell_steps_per_cpu_s;
     double peak_rss, run_rss, sim_mem; /* bytes */
 } result;
 
@@ -43,6 +45,12 @@ static double rss_now(void) {
     return (double)res * (double)sysconf(_SC_PAGESIZE);
 }
 
+static double cpu_now(void) {
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return ru.ru_utime.tv_sec + 1e-6 * ru.ru_utime.tv_usec + ru.ru_stime.tv_sec + 1e-6 * ru.ru_stime.tv_usec;
+}
+
 static double rss_peak(void) {
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
@@ -53,18 +61,20 @@ static double rss_peak(void) {
 static int timed_run(st_sim *s, double hours, result *r) {
     st_error e = {0};
     long st0 = st_sim_steps(s);
-    double t0 = cli_now(), cs = 0, tend = st_sim_time(s) + hours;
+    double t0 = cli_now(), c0 = cpu_now(), cs = 0, tend = st_sim_time(s) + hours;
     while (st_sim_time(s) < tend - 1e-9 && !st_sim_finished(s)) {
         cs += st_sim_ncells(s);
         if (st_sim_step(s, 1, NULL, &e)) return cli_fail("bench perf", &e);
     }
     r->wall = cli_now() - t0;
+    r->cpu = cpu_now() - c0;
     r->steps = st_sim_steps(s) - st0;
     r->hours = r->steps * st_sim_dt(s);
     r->cells = st_sim_ncells(s);
     r->pairs = st_sim_npairs(s);
     r->per_day = r->hours > 0 ? r->wall * 24.0 / r->hours : 0;
     r->cell_steps_per_s = r->wall > 0 ? cs / r->wall : 0;
+    r->cell_steps_per_cpu_s = r->cpu > 0 ? cs / r->cpu : 0;
     r->sim_mem = (double)st_sim_memory(s);
     r->run_rss = rss_now();
     r->peak_rss = rss_peak();
@@ -139,6 +149,11 @@ static int run_base(json_t *snap, int k, double hours, result *r) {
         json_decref(snap);
         malloc_trim(0);
         int rc = 1;
+        /* Warm-up: the first steps build the neighbour list from scratch. */
+        if (s && st_sim_step(s, 4, NULL, &e)) {
+            cli_fail("bench perf: tiled base", &e);
+            _exit(1);
+        }
         if (s && timed_run(s, hours, &x) == 0) rc = 0;
         else if (!s) cli_fail("bench perf: tiled base", &e);
         if (write(fd[1], &x, sizeof x) != (ssize_t)sizeof x) rc = 1;
@@ -180,7 +195,7 @@ int cli_bench_perf(int argc, char **argv) {
     json_t *snap = st_sim_snapshot(s);
     st_sim_free(s);
     const int ks[3] = {1, 4, 10};
-    const double hrs[3] = {quick ? 0.5 : 2.0, quick ? 0.25 : 1.0, quick ? 0.1 : 0.5};
+    const double hrs[3] = {quick ? 2.0 : 10.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
     for (int q = 0; q < 3; q++) {
         result *r = &res[q + 1];
         snprintf(r->name, sizeof r->name, "base%d", 10 * ks[q]);
@@ -201,9 +216,10 @@ int cli_bench_perf(int argc, char **argv) {
         for (int q = 0; q < 4; q++) {
             result *r = &res[q];
             json_array_append_new(
-                cases, json_pack("{s:s, s:f, s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
+                cases, json_pack("{s:s, s:f, s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
                                  r->name, "base_cd", r->base, "cells", r->cells, "pairs_per_step", (json_int_t)r->pairs,
-                                 "steps", (json_int_t)r->steps, "hours", r->hours, "wall_s", r->wall, "wall_s_per_day",
+                                 "steps", (json_int_t)r->steps, "hours", r->hours, "wall_s", r->wall, "cpu_s", r->cpu,
+                                 "cell_steps_per_cpu_s", r->cell_steps_per_cpu_s, "wall_s_per_day",
                                  r->per_day, "cell_steps_per_s", r->cell_steps_per_s, "peak_rss_bytes", r->peak_rss,
                                  "run_rss_bytes", r->run_rss, "sim_memory_bytes", r->sim_mem, "peak_rss_per_cell",
                                  r->cells ? r->peak_rss / r->cells : 0, "run_rss_per_cell", r->cells ? r->run_rss / r->cells : 0,
@@ -215,12 +231,13 @@ int cli_bench_perf(int argc, char **argv) {
         free(txt);
         json_decref(o);
     } else {
-        printf("%-8s %6s %8s %9s %7s %8s %10s %11s %10s %10s %10s\n", "case", "base", "cells", "pairs", "steps", "wall_s",
-               "s/sim-day", "Mcellstep/s", "peakB/cell", "rssB/cell", "simB/cell");
+        printf("%-8s %6s %8s %9s %7s %8s %7s %10s %11s %8s %10s %10s %10s\n", "case", "base", "cells", "pairs", "steps",
+               "wall_s", "cpu_s", "s/sim-day", "Mcellstep/s", "/cpu-s", "peakB/cell", "rssB/cell", "simB/cell");
         for (int q = 0; q < 4; q++) {
             result *r = &res[q];
-            printf("%-8s %6.0f %8d %9ld %7ld %8.2f %10.2f %11.3f %10.0f %10.0f %10.0f\n", r->name, r->base, r->cells,
-                   r->pairs, r->steps, r->wall, r->per_day, r->cell_steps_per_s / 1e6, r->cells ? r->peak_rss / r->cells : 0,
+            printf("%-8s %6.0f %8d %9ld %7ld %8.2f %7.2f %10.2f %11.3f %8.3f %10.0f %10.0f %10.0f\n", r->name, r->base,
+                   r->cells, r->pairs, r->steps, r->wall, r->cpu, r->per_day, r->cell_steps_per_s / 1e6,
+                   r->cell_steps_per_cpu_s / 1e6, r->cells ? r->peak_rss / r->cells : 0,
                    r->cells ? r->run_rss / r->cells : 0, r->cells ? r->sim_mem / r->cells : 0);
         }
     }

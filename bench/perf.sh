@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# The performance benchmark (docs/performance.md): `stratum bench perf` run
+# REPEATS times (3 by default; the machine is shared), the median of each
+# figure per case printed as a table, and the raw JSON of every run kept in
+# bench/perf.json.
+#   bench/perf.sh                 # the 21-day fill and the 10/40/100 CD bases
+#   bench/perf.sh --quick         # the short version (100 h fill), for CI
+#   REPEATS=1 bench/perf.sh       # one run
+#   STRATUM=/tmp/x/stratum bench/perf.sh   # a privately built binary
+set -eu
+cd "$(dirname "$0")/.."
+bin=${STRATUM:-build/stratum}
+[ -n "${STRATUM:-}" ] || make -s build/stratum
+reps=${REPEATS:-3}
+out=bench/perf.json
+echo "[" > "$out"
+for r in $(seq "$reps"); do
+  echo "bench/perf.sh: run $r of $reps" >&2
+  [ "$r" -gt 1 ] && echo "," >> "$out"
+  "$bin" bench perf --json "$@" >> "$out"
+done
+echo "]" >> "$out"
+python3 - "$out" <<'PY'
+import json, statistics, sys
+runs = json.load(open(sys.argv[1]))
+cases = [c["case"] for c in runs[0]["cases"]]
+keys = ["cells", "pairs_per_step", "steps", "wall_s", "wall_s_per_day", "cell_steps_per_s",
+        "peak_rss_per_cell", "run_rss_per_cell", "sim_memory_per_cell"]
+med = {c: {k: statistics.median(r["cases"][i][k] for r in runs) for k in keys} for i, c in enumerate(cases)}
+print(f"median of {len(runs)} run(s){' (quick)' if runs[0]['quick'] else ''}, one thread")
+print(f"{'case':8} {'cells':>8} {'pairs':>9} {'steps':>6} {'wall_s':>8} {'s/day':>8} {'Mcs/s':>7} "
+      f"{'peakB/c':>8} {'rssB/c':>7} {'simB/c':>7}")
+for c in cases:
+    m = med[c]
+    print(f"{c:8} {m['cells']:8.0f} {m['pairs_per_step']:9.0f} {m['steps']:6.0f} {m['wall_s']:8.2f} "
+          f"{m['wall_s_per_day']:8.2f} {m['cell_steps_per_s']/1e6:7.2f} {m['peak_rss_per_cell']:8.0f} "
+          f"{m['run_rss_per_cell']:7.0f} {m['sim_memory_per_cell']:7.0f}")
+b = [med[c]["cell_steps_per_s"] for c in cases if c.startswith("base")]
+if len(b) >= 2:
+    print(f"cost per cell-step, largest base vs 10 x 10: {b[0]/b[-1]:.2f}x (flat within 20%: {'yes' if b[0]/b[-1] <= 1.2 else 'no'})")
+PY
