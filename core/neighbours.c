@@ -205,7 +205,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
 int st_nlist_reserve(st_nlist *nl, int n) {
     if (n + 1 <= nl->cap) return 0;
     int cap = nl->cap ? nl->cap : 64;
-    while (cap < n + 1) cap *= 2;
+    while (cap < n + 1) cap += cap / 2; /* 1.5x: per-cell arrays are a third of the memory */
     if (grow_((void **)&nl->ref, 3 * sizeof(double), cap) || grow_((void **)&nl->ref_id, sizeof(long long), cap) ||
         grow_((void **)&nl->start, sizeof(int), cap + 1) || grow_((void **)&nl->bin_cells, sizeof(int), cap) ||
         grow_((void **)&nl->cell_bin, sizeof(int), cap) || grow_((void **)&nl->bpos, 3 * sizeof(double), cap) ||
