@@ -420,6 +420,176 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
             if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);
 }
 
+/* ----- parallel: the threaded kernel (parallel.threads > 1) -------------------
+ *
+ * The rows are cut into ST_PAR_CHUNKS chunks of equal size (a multiple of
+ * ST_NL_BLOCK; a function of n only, never of the thread count). Chunk c's
+ * rows r0_c .. r1_c reach cells r0_c .. pjmax[c] (j > i), and the chunk runs
+ * exactly the blocks of pairs_verlet, but into its own partial force array
+ * over that span (zeroed first). Then every cell's force is the sum of the
+ * partials of the chunks that reach it, in ascending chunk order, from +0.
+ * Both jobs run on the pool (threads.c); a chunk writes only its own partials
+ * and its own cells, and its counters are summed in chunk order, so the
+ * forces are the same bits for any thread count and any schedule. They are
+ * not the bits of pairs_verlet (another summation order: threads = 1 keeps
+ * the serial kernel). Memory: the partials, 24 B per cell of span (about 4 to
+ * 7 times n; docs/performance.md), allocated once, grown by 1.5x. */
+
+typedef struct {
+    st_sim *s;
+    const double *pos;
+    double *f;
+    lawp P;
+    int n, rows, nch;        /* cells, rows per chunk, chunks */
+    lawc C[ST_PAR_CHUNKS];
+    int nsib[ST_PAR_CHUNKS];
+} parjob;
+
+static void par_pass1(void *ctx, int ch, int self) {
+    parjob *J = ctx;
+    const st_sim *s = J->s;
+    const st_nlist *nl = &s->nl;
+    const long K = nl->kcap;
+    double *restrict DX = nl->wbuf + (size_t)self * ST_NL_KCOLS * K, *restrict DY = DX + K, *restrict DZ = DY + K;
+    const int *restrict start = nl->start, *restrict nbr = nl->nbr, *restrict sib = s->sib;
+    const double *restrict pos = J->pos;
+    const int r0 = ch * J->rows, r1 = r0 + J->rows < J->n ? r0 + J->rows : J->n;
+    double *restrict P = nl->fe + 3 * nl->poff[ch]; /* P[3 (j - r0) ..]: cell j */
+    memset(P, 0, sizeof(double) * 3 * (size_t)(nl->poff[ch + 1] - nl->poff[ch]));
+    int nsib = 0;
+    lawc C = {0, 0, 0};
+    for (int i0 = r0; i0 < r1; i0 += ST_NL_BLOCK) {
+        int i1 = i0 + ST_NL_BLOCK < r1 ? i0 + ST_NL_BLOCK : r1;
+        const long k0 = start[i0], m = start[i1] - k0;
+        const int *restrict row = nbr + k0;
+        for (int i = i0; i < i1; i++) {
+            const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
+            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
+            for (long k = e0; k < e1; k++) {
+                const double *pj = pos + 3 * row[k];
+                DX[k] = pj[0] - xi;
+                DY[k] = pj[1] - yi;
+                DZ[k] = pj[2] - zi;
+            }
+            int sj = sib[i];
+            if (sj > i) { /* the dividing pair: added by pair() afterwards */
+                nsib++;
+                for (long k = e0; k < e1; k++)
+                    if (row[k] == sj) DX[k] = DY[k] = DZ[k] = INFINITY;
+            }
+        }
+        law_block(m, DX, DY, DZ, &J->P, &C);
+        for (int i = i0; i < i1; i++) {
+            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
+            double fxi = 0, fyi = 0, fzi = 0;
+            for (long k = e0; k < e1; k++) {
+                double fx = DX[k], fy = DY[k], fz = DZ[k];
+                double *fj = P + 3 * (row[k] - r0);
+                fxi += fx;
+                fyi += fy;
+                fzi += fz;
+                fj[0] -= fx;
+                fj[1] -= fy;
+                fj[2] -= fz;
+            }
+            double *fi = P + 3 * (i - r0);
+            fi[0] += fxi;
+            fi[1] += fyi;
+            fi[2] += fzi;
+        }
+    }
+    J->C[ch] = C;
+    J->nsib[ch] = nsib;
+}
+
+static void par_pass2(void *ctx, int ch, int self) {
+    parjob *J = ctx;
+    const st_nlist *nl = &J->s->nl;
+    double *restrict f = J->f;
+    const int r0 = ch * J->rows, r1 = r0 + J->rows < J->n ? r0 + J->rows : J->n;
+    for (int j = r0; j < r1; j++) {
+        double ax = 0, ay = 0, az = 0;
+        for (int b = 0; b <= ch; b++) {
+            if (j > nl->pjmax[b]) continue;
+            const double *q = nl->fe + 3 * (nl->poff[b] + (j - b * J->rows));
+            ax += q[0];
+            ay += q[1];
+            az += q[2];
+        }
+        f[3 * j] = ax;
+        f[3 * j + 1] = ay;
+        f[3 * j + 2] = az;
+    }
+}
+
+/* The chunks' spans and the buffers; -1 when out of memory. */
+static int par_prepare(st_nlist *nl, int n, int rows, int nch, int threads) {
+    if (nl->pversion != nl->version || nl->pversion == 0 || nl->pn != n) {
+        long off = 0;
+        for (int c = 0; c < nch; c++) {
+            int r0 = c * rows, r1 = r0 + rows < n ? r0 + rows : n, jm = r1 - 1;
+            for (long k = nl->start[r0]; k < nl->start[r1]; k++) /* every entry: rows need not be sorted */
+                jm = nl->nbr[k] > jm ? nl->nbr[k] : jm;
+            nl->pjmax[c] = jm;
+            nl->poff[c] = off;
+            off += jm - r0 + 1;
+        }
+        nl->poff[nch] = off;
+        nl->pversion = nl->version;
+        nl->pn = n;
+    }
+    long need = 3 * nl->poff[nch];
+    if (need > nl->fecap) {
+        long cap = nl->fecap ? nl->fecap : 3072;
+        while (cap < need) cap += cap / 2;
+        double *q = realloc(nl->fe, sizeof(double) * (size_t)cap);
+        if (!q) return -1;
+        nl->fe = q;
+        nl->fecap = cap;
+    }
+    need = (long)threads * ST_NL_KCOLS * nl->kcap;
+    if (need > nl->wcap) {
+        double *q = realloc(nl->wbuf, sizeof(double) * (size_t)need);
+        if (!q) return -1;
+        nl->wbuf = q;
+        nl->wcap = need;
+    }
+    return 0;
+}
+
+/* The pair forces on the pool; -1 (f untouched) when out of memory. */
+static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int threads) {
+    st_nlist *nl = &s->nl;
+    const int n = s->n;
+    parjob job; /* on the caller's stack: the pool's jobs end before this returns */
+    int rows = (n + ST_PAR_CHUNKS - 1) / ST_PAR_CHUNKS;
+    job.rows = (rows + ST_NL_BLOCK - 1) / ST_NL_BLOCK * ST_NL_BLOCK;
+    job.nch = (n + job.rows - 1) / job.rows;
+    if (par_prepare(nl, n, job.rows, job.nch, threads)) return -1;
+    job.s = s;
+    job.pos = pos;
+    job.f = f;
+    job.P = (lawp){c->w, c->d, c->hw, c->hd, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
+    job.n = n;
+    st_pool_run(s, threads, job.nch, par_pass1, &job);
+    st_pool_run(s, threads, job.nch, par_pass2, &job);
+    long npairs = 0, clamps = 0, zero = 0;
+    int nsib = 0;
+    for (int ch = 0; ch < job.nch; ch++) {
+        npairs += job.C[ch].npairs;
+        clamps += job.C[ch].clamps;
+        zero += job.C[ch].zero;
+        nsib += job.nsib[ch];
+    }
+    c->npairs = npairs;
+    c->clamps = clamps;
+    c->zero = zero;
+    if (nsib)
+        for (int i = 0; i < n; i++)
+            if (s->sib[i] > i) pair(s, pos, f, i, s->sib[i], c, 0);
+    return 0;
+}
+
 /* ----- membrane adhesion and rotation ------------------------------------- */
 
 static void membrane_forces(const st_sim *s, const double *pos, double *f) {
@@ -487,9 +657,12 @@ void st_rhs(st_sim *s, const double *pos, double *vel) {
         pctx c;
         ctx_init(s, &c);
         double skin = s->nl.skin_set == 0 ? ST_NL_SKIN : s->nl.skin_set;
-        if (skin > 0 && (st_nlist_update(s, pos) || st_nlist_build(s, pos, skin) == 0))
-            pairs_verlet(s, pos, vel, &c);
-        else if (bins_build(s, pos) == 0)
+        if (skin > 0 && (st_nlist_update(s, pos) || st_nlist_build(s, pos, skin) == 0)) {
+            /* parallel: the threaded kernel, the same bits for any thread count (see pairs_threaded) */
+            if (!((p->threads > 1 || s->nl.par_force) && s->n >= ST_PAR_MIN &&
+                  pairs_threaded(s, pos, vel, &c, p->threads) == 0))
+                pairs_verlet(s, pos, vel, &c);
+        } else if (bins_build(s, pos) == 0)
             pairs_loop(s, pos, vel, &c, 0); /* the plain cell list (no list, or out of memory) */
         s->npairs = c.npairs;
         s->clamps += c.clamps;

@@ -64,6 +64,9 @@ typedef struct st_params {
     double stats_interval;   /* Sampling interval, h. Default: 6. */
     int max_cells;           /* Division beyond this stops the job. Default: 100000. */
     double movement_threshold; /* Largest allowed displacement per step, CD. Default: 1.5. */
+
+    /* parallel (threads.c): threads of the pair-force kernel. Default: 1. */
+    int threads;
 } st_params;
 
 typedef struct st_phase {
@@ -121,6 +124,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
 #endif
 #define ST_NL_HFAST 0.5    /* allowance of the cells of a dividing pair, CD */
+#define ST_PAR_CHUNKS 16   /* parallel: fixed row chunks of the threaded kernel (never the thread count) */
 
 typedef struct st_nlist {
     int n;                   /* cells at the last build; -1 when invalid */
@@ -149,6 +153,17 @@ typedef struct st_nlist {
     int *xstart, *xrow;      /* build scratch: pairs of fast cells, by lower index */
     long xrcap;
     double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */
+    /* ---- parallel: the threaded kernel (forces.c, threads.c) ---- */
+    long version;            /* ++ at every build and repair (the list's contents changed) */
+    long pversion;           /* version the chunk spans below were made for; 0 = none */
+    int pn;                  /* cells they were made for */
+    int pjmax[ST_PAR_CHUNKS]; /* chunk c's rows reach cells r0_c .. pjmax[c] */
+    long poff[ST_PAR_CHUNKS + 1]; /* chunk c's partial forces: fe[3 poff[c] .. 3 poff[c+1]) */
+    double *fe;              /* fecap doubles: the chunks' partial forces */
+    long fecap;
+    double *wbuf;            /* per-thread law scratch: ST_NL_KCOLS x kcap doubles per thread */
+    long wcap;               /* doubles in wbuf */
+    int par_force;           /* tests: the threaded kernel (on the caller alone) even with threads = 1 */
 } st_nlist;
 
 /* ===== Step checkpoint (sim.c) ============================================= */
@@ -215,6 +230,10 @@ struct st_sim {
 
     /* Undo record of the current step's events. */
     st_checkpoint ck;
+
+    /* parallel: worker pool of the threaded kernel (threads.c), created at the
+     * first evaluation with parallel.threads > 1; freed by st_sim_free. */
+    struct st_pool *pool;
 
     /* Counters. */
     long npairs;             /* pairs within the cut-off, last evaluation */
@@ -291,6 +310,20 @@ double st_pair_rest_length(const st_sim *s, int i, int j);
  * st_rhs (a call per pair); for Jacobians, diagnostics and tests. */
 typedef void (*st_pair_fn)(void *ctx, int i, int j, const double dx[3], double d2);
 long st_pairs_foreach(st_sim *s, const double *pos, st_pair_fn fn, void *ctx);
+
+/* ===== parallel: threads.c ============================================== */
+/* A persistent pool of worker threads. st_pool_run runs fn(ctx, c, t) for every
+ * chunk c in [0, nchunks) on `threads` threads (the caller is one of them; t in
+ * [0, threads) says which thread, for per-thread scratch),
+ * chunks handed out in any order; it returns when all are done. The caller
+ * must make the result independent of which thread ran which chunk. The pool
+ * is created on first use (and re-created when the count changes); if threads
+ * cannot be started it runs every chunk in the caller. No allocation after
+ * creation. */
+typedef void (*st_pool_fn)(void *ctx, int chunk, int thread);
+void st_pool_run(st_sim *s, int threads, int nchunks, st_pool_fn fn, void *ctx);
+void st_pool_free(struct st_pool *pool);
+#define ST_PAR_MIN 2048    /* cells below which the serial kernel is used whatever the thread count */
 
 /* presets.c (numerics): the packed tissue of core/fixture_tissue.c as a cells object {"list": [...]}. */
 json_t *st_fixture_tissue_cells(void);

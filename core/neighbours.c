@@ -53,6 +53,8 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->xstart);
     free(nl->h);
     free(nl->h2);
+    free(nl->fe); /* parallel: the threaded kernel's buffers */
+    free(nl->wbuf);
     memset(nl, 0, sizeof *nl);
     nl->n = -1;
 }
@@ -61,7 +63,8 @@ size_t st_nlist_memory(const st_nlist *nl) {
     return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 3 * 8) + (size_t)nl->ecap * 4 + (size_t)nl->bins_cap * 4 +
            (size_t)nl->kcap * ST_NL_KCOLS * 8 +
            (size_t)nl->rcap * (4 + 3 * 8 + 4 + 1) + (size_t)nl->ecap2 * 4 + (size_t)nl->xcap * 4 +
-           (size_t)nl->xrcap * 4 + (size_t)nl->cap * (8 + 4) + (size_t)nl->rcap * 8;
+           (size_t)nl->xrcap * 4 + (size_t)nl->cap * (8 + 4) + (size_t)nl->rcap * 8 +
+           (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
 }
 
 /* Valid for these positions? O(n), no allocation. */
@@ -329,6 +332,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     nl->d = d;
     nl->n = n;
     nl->builds++;
+    nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     return 0;
 }
 
@@ -513,6 +517,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     nl->len = wr;
     nl->n = n;
     nl->repairs++;
+    nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     if (kernel_scratch(nl, n)) {
         nl->n = -1;
         return 0;

@@ -74,6 +74,8 @@ static const pdesc P[] = {
     {"limits", PT_GROUP, -1, 0, 0, 0, 0, 0, NULL, 0, "Guards."},
     {"limits.max_cells", PT_INT, O(max_cells), 100000, 1, 50000000, 0, 0, NULL, 0, "A division beyond this many cells stops the job."},
     {"limits.movement_threshold", PT_DBL, O(movement_threshold), 1.5, 0, 100, 1, 0, NULL, 0, "Largest displacement of a cell in one step, CD."},
+    {"parallel", PT_GROUP, -1, 0, 0, 0, 0, 0, NULL, 0, "Threads inside one job (off by default: one job, one thread)."},
+    {"parallel.threads", PT_INT, O(threads), 1, 1, 64, 0, 0, NULL, 0, "Threads of the pair-force kernel (from 2048 cells); the same cells, bit for bit, for any count >= 2 (1: the serial kernel, round-off apart)."},
 };
 #undef O
 #define NP ((int)(sizeof P / sizeof P[0]))

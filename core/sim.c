@@ -81,6 +81,7 @@ void st_sim_free(st_sim *s) {
     free(s->bin_cells);
     free(s->cell_bin);
     st_nlist_free(&s->nl); /* perf: neighbour list (neighbours.c) */
+    st_pool_free(s->pool); /* parallel: worker pool (threads.c) */
     if (s->rng) gsl_rng_free(s->rng);
     ck_free(&s->ck);
     if (s->integ_ws_free) s->integ_ws_free(s->integ_ws); /* numerics: integrator scratch */

@@ -222,6 +222,142 @@ static void check_equivalence(st_sim *s, const char *what) {
     free(pos);
 }
 
+/* ----- parallel: the threaded kernel ---------------------------------------- */
+
+/* The snapshot of a tissue tiled k x k (every cell copied, new unique ids,
+ * dividing pairs within their tile), as `stratum bench perf` builds it. */
+static json_t *tile_snapshot(json_t *snap, int k) {
+    json_t *out = json_deep_copy(snap);
+    json_t *c = json_object_get(out, "cells"), *c0 = json_object_get(snap, "cells");
+    json_t *scene = json_object_get(out, "scene"), *dom = json_object_get(scene, "domain");
+    double w = json_number_value(json_object_get(dom, "width")), d = json_number_value(json_object_get(dom, "depth"));
+    json_object_set_new(dom, "width", json_real(w * k));
+    json_object_set_new(dom, "depth", json_real(d * k));
+    json_t *lim = json_object_get(scene, "limits");
+    if (lim) json_object_set_new(lim, "max_cells", json_integer(10000000));
+    size_t n = json_array_size(json_object_get(c0, "id"));
+    long long maxid = 0;
+    for (size_t i = 0; i < n; i++) {
+        long long id = json_integer_value(json_array_get(json_object_get(c0, "id"), i));
+        if (id > maxid) maxid = id;
+    }
+    const char *key;
+    json_t *src;
+    json_object_foreach(c0, key, src) {
+        if (!json_is_array(src) || json_array_size(src) != n) continue;
+        json_t *dst = json_array();
+        for (int t = 0; t < k * k; t++)
+            for (size_t i = 0; i < n; i++) {
+                json_t *v = json_array_get(src, i);
+                if (!strcmp(key, "x") || !strcmp(key, "anchor_x"))
+                    json_array_append_new(dst, json_real(json_number_value(v) + (t % k) * w));
+                else if (!strcmp(key, "y") || !strcmp(key, "anchor_y"))
+                    json_array_append_new(dst, json_real(json_number_value(v) + (t / k) * d));
+                else if (!strcmp(key, "id"))
+                    json_array_append_new(dst, json_integer(json_integer_value(v) + t * (maxid + 1)));
+                else if (!strcmp(key, "sibling_index")) {
+                    json_int_t j = json_integer_value(v);
+                    json_array_append_new(dst, json_integer(j >= 0 ? j + t * (json_int_t)n : -1));
+                } else
+                    json_array_append_new(dst, json_copy(v));
+            }
+        json_object_set(c, key, dst);
+        json_decref(dst);
+    }
+    json_object_set_new(out, "next_id", json_integer((long long)k * k * (maxid + 1)));
+    return out;
+}
+
+static st_sim *restore_threads(json_t *snap, int threads) {
+    json_t *ov = threads > 0 ? json_pack("{s:i}", "parallel.threads", threads) : NULL;
+    st_error e = {0};
+    st_sim *s = st_sim_from_snapshot(snap, ov, &e);
+    if (!s) printf("# restore: %s\n", e.message);
+    json_decref(ov);
+    return s;
+}
+
+static int same_cells(const st_sim *a, const st_sim *b) {
+    return a && b && a->n == b->n && same_bits(a->pos, b->pos, 3 * a->n) &&
+           memcmp(a->id, b->id, sizeof(long long) * (size_t)a->n) == 0 && same_bits(a->age, b->age, a->n) &&
+           memcmp(a->type, b->type, (size_t)a->n) == 0 && same_bits(a->vel, b->vel, 3 * a->n);
+}
+
+/* The threaded kernel on 1 (the caller alone), 2, 3, 4 and 8 threads gives
+ * the same cells, bit for bit, after 200 steps of a tiled tissue with events;
+ * a snapshot taken with threads = 2 keeps the count and continues
+ * bit-identically. The serial kernel (threads = 1) sums in another order:
+ * the same cells within round-off at first (checked on one evaluation). */
+static void check_threads(json_t *snap150) {
+    json_t *tiled = tile_snapshot(snap150, 4);
+    const long STEPS = 200;
+    st_error e = {0};
+    st_sim *ref = restore_threads(tiled, 1);
+    CHECK(ref != NULL && ref->n >= ST_PAR_MIN, "tiled 40 x 40 tissue: %d cells (threaded kernel from %d)",
+          ref ? ref->n : 0, ST_PAR_MIN);
+    if (!ref) {
+        json_decref(tiled);
+        return;
+    }
+    /* One evaluation: serial and threaded kernels agree to round-off. */
+    {
+        st_sim *a = restore_threads(tiled, 1), *b = restore_threads(tiled, 2);
+        int n = a->n;
+        double *fa = malloc(sizeof(double) * 3 * (size_t)n), *fb = malloc(sizeof(double) * 3 * (size_t)n);
+        double *F = malloc(sizeof(double) * 3 * (size_t)n), *M = malloc(sizeof(double) * (size_t)n);
+        opt_pairs(a, a->pos, fa);
+        opt_pairs(b, b->pos, fb);
+        ref_pairs(a, a->pos, F, M);
+        CHECK(rel_err(a, fb, F, M) < 1e-12 && b->npairs == a->npairs,
+              "threaded kernel (2 threads) against the reference: %.1e; %ld pairs (serial: %ld)", rel_err(a, fb, F, M),
+              b->npairs, a->npairs);
+        printf("# threaded vs serial kernel, one evaluation: %s (largest relative difference %.1e)\n",
+               same_bits(fa, fb, 3 * n) ? "identical" : "round-off", rel_err(a, fb, fa, M));
+        free(fa);
+        free(fb);
+        free(F);
+        free(M);
+        st_sim_free(a);
+        st_sim_free(b);
+    }
+    long b0 = ref->births_total, d0 = ref->deaths_total;
+    ref->nl.par_force = 1; /* the threaded kernel, on this thread alone */
+    CHECK(st_sim_step(ref, STEPS, NULL, &e) == ST_OK && ref->pool == NULL && ref->nl.pversion > 1,
+          "threaded kernel on 1 thread: %ld steps, no pool (list version %ld)", STEPS, ref->nl.pversion);
+    CHECK(ref->births_total > b0 && ref->deaths_total >= d0 && ref->nl.repairs + ref->nl.builds > 1,
+          "events in the run (%ld births, %ld deaths, %ld repairs, %ld builds)", ref->births_total - b0,
+          ref->deaths_total - d0, ref->nl.repairs, ref->nl.builds);
+    const int T[4] = {2, 3, 4, 8};
+    for (int q = 0; q < 4; q++) {
+        st_sim *s = restore_threads(tiled, T[q]);
+        int ok = s && st_sim_step(s, STEPS, NULL, &e) == ST_OK;
+        CHECK(ok && s->pool != NULL && s->nl.pversion > 1, "threads = %d: %ld steps on the pool (list version %ld)", T[q],
+              STEPS, s ? s->nl.pversion : 0);
+        CHECK(same_cells(ref, s), "threads = %d: the same cells as 1 thread, bit for bit (%d cells, %ld pairs)", T[q],
+              s ? s->n : 0, s ? s->npairs : 0);
+        st_sim_free(s);
+    }
+    /* threads = 2 for half the steps, snapshot, restore (the snapshot's count),
+     * the rest: the same cells. */
+    st_sim *a = restore_threads(tiled, 2);
+    if (a && st_sim_step(a, STEPS / 2, NULL, &e) == ST_OK) {
+        json_t *mid = st_sim_snapshot(a);
+        json_t *sc = json_object_get(json_object_get(mid, "scene"), "parallel");
+        CHECK(sc && json_integer_value(json_object_get(sc, "threads")) == 2, "the snapshot's scene holds parallel.threads = 2");
+        st_sim *b = restore_threads(mid, 0);
+        CHECK(b && b->P->threads == 2, "restored without overrides: threads = %d", b ? b->P->threads : 0);
+        CHECK(b && st_sim_step(b, STEPS - STEPS / 2, NULL, &e) == ST_OK && same_cells(ref, b),
+              "threads = 2: restored at step %ld and continued: the same cells as in one go", STEPS / 2);
+        st_sim_free(b);
+        json_decref(mid);
+    } else {
+        CHECK(0, "threads = 2 run for the snapshot");
+    }
+    st_sim_free(a);
+    st_sim_free(ref);
+    json_decref(tiled);
+}
+
 int main(void) {
     /* A hand-built dense random packing, overlaps included. */
     st_sim *s = dense_packing(1500, 10.0, 12.0, 12345);
@@ -261,7 +397,10 @@ int main(void) {
         CHECK(s->nl.builds > 0 && s->nl.builds < s->steps / 4, "paper-fill: %ld list builds in %ld steps",
               s->nl.builds, s->steps);
         check_equivalence(s, "paper-fill at 150 h");
+        json_t *snap150 = st_sim_snapshot(s);
         st_sim_free(s);
+        check_threads(snap150);
+        json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
      * bit, as rebuilding the list after every event. */
