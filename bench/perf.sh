@@ -27,15 +27,20 @@ cases = [c["case"] for c in runs[0]["cases"]]
 keys = ["cells", "pairs_per_step", "steps", "wall_s", "wall_s_per_day", "cell_steps_per_s",
         "peak_rss_per_cell", "run_rss_per_cell", "sim_memory_per_cell"]
 med = {c: {k: statistics.median(r["cases"][i][k] for r in runs) for k in keys} for i, c in enumerate(cases)}
-print(f"median of {len(runs)} run(s){' (quick)' if runs[0]['quick'] else ''}, one thread")
-print(f"{'case':8} {'cells':>8} {'pairs':>9} {'steps':>6} {'wall_s':>8} {'s/day':>8} {'Mcs/s':>7} "
+print(f"median of {len(runs)} run(s){' (quick)' if runs[0]['quick'] else ''}; *_tN cases: parallel.threads = N")
+print(f"{'case':11} {'cells':>8} {'pairs':>9} {'steps':>6} {'wall_s':>8} {'s/day':>8} {'Mcs/s':>7} "
       f"{'peakB/c':>8} {'rssB/c':>7} {'simB/c':>7}")
 for c in cases:
     m = med[c]
-    print(f"{c:8} {m['cells']:8.0f} {m['pairs_per_step']:9.0f} {m['steps']:6.0f} {m['wall_s']:8.2f} "
+    print(f"{c:11} {m['cells']:8.0f} {m['pairs_per_step']:9.0f} {m['steps']:6.0f} {m['wall_s']:8.2f} "
           f"{m['wall_s_per_day']:8.2f} {m['cell_steps_per_s']/1e6:7.2f} {m['peak_rss_per_cell']:8.0f} "
           f"{m['run_rss_per_cell']:7.0f} {m['sim_memory_per_cell']:7.0f}")
-b = [med[c]["cell_steps_per_s"] for c in cases if c.startswith("base")]
+b = [med[c]["cell_steps_per_s"] for i, c in enumerate(cases) if c.startswith("base") and runs[0]["cases"][i].get("threads", 1) == 1]
+for q in runs[0].get("thread_scaling", []):
+    i1 = cases.index(q["case"])
+    w1 = statistics.median(r["thread_scaling"][runs[0]["thread_scaling"].index(q)]["wall_s_1"] for r in runs)
+    wn = statistics.median(r["thread_scaling"][runs[0]["thread_scaling"].index(q)]["wall_s_n"] for r in runs)
+    print(f"{q['case']}: threads 1 -> {q['threads']}: {w1:.2f} -> {wn:.2f} s wall, speed-up {w1/wn:.2f}x (medians)")
 if len(b) >= 2:
     print(f"cost per cell-step, largest base vs 10 x 10: {b[0]/b[-1]:.2f}x (flat within 20%: {'yes' if b[0]/b[-1] <= 1.2 else 'no'})")
 PY

@@ -15,7 +15,10 @@
  * simulated day, cell-steps per wall and per CPU second, and memory:
  * peak RSS (getrusage, which includes building the tiled tissue from JSON),
  * RSS while stepping (after the JSON is freed), and st_sim_memory, each per
- * cell. The bases run in a child process each, so that their RSS is theirs. */
+ * cell. The bases run in a child process each, so that their RSS is theirs.
+ * Thread scaling: base40 and base100 again with parallel.threads = 2 (or
+ * --threads N): the threaded kernel, whose cells are the same for any thread
+ * count >= 2 (not the bits of threads = 1); wall seconds and the speed-up. */
 #include <malloc.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -27,8 +30,9 @@
 #include "cli.h"
 
 typedef struct {
-    char name[16];
+    char name[24];
     double base;                /* CD */
+    int threads;                /* parallel.threads */
     int cells;
     long pairs, steps;
     double hours, wall, cpu, per_day, cell_steps_per_s, cell_steps_per_cpu_s;
@@ -82,7 +86,7 @@ static int timed_run(st_sim *s, double hours, result *r) {
 }
 
 /* The snapshot of a filled 10 x 10 tissue, tiled k x k, ending `hours` later. */
-static json_t *tile(json_t *snap, int k, double hours) {
+static json_t *tile(json_t *snap, int k, double hours, int threads) {
     json_t *out = json_deep_copy(snap);
     json_t *c = json_object_get(out, "cells"), *c0 = json_object_get(snap, "cells");
     json_t *scene = json_object_get(out, "scene"), *dom = json_object_get(scene, "domain");
@@ -91,6 +95,9 @@ static json_t *tile(json_t *snap, int k, double hours) {
     json_object_set_new(dom, "depth", json_real(d * k));
     json_t *lim = json_object_get(scene, "limits");
     if (lim) json_object_set_new(lim, "max_cells", json_integer(10000000));
+    json_t *par = json_object_get(scene, "parallel");
+    if (par) json_object_set_new(par, "threads", json_integer(threads));
+    else json_object_set_new(scene, "parallel", json_pack("{s:i}", "threads", threads));
     double t = json_number_value(json_object_get(out, "t"));
     json_object_set_new(scene, "hours", json_real(t + hours + 1));
     json_object_del(scene, "phases");
@@ -132,7 +139,7 @@ static json_t *tile(json_t *snap, int k, double hours) {
 }
 
 /* One tiled base in a child process; the result comes back through a pipe. */
-static int run_base(json_t *snap, int k, double hours, result *r) {
+static int run_base(json_t *snap, int k, double hours, int threads, result *r) {
     int fd[2];
     if (pipe(fd)) return -1;
     fflush(NULL);
@@ -142,7 +149,7 @@ static int run_base(json_t *snap, int k, double hours, result *r) {
         close(fd[0]);
         result x;
         memset(&x, 0, sizeof x);
-        json_t *t = tile(snap, k, hours);
+        json_t *t = tile(snap, k, hours, threads);
         st_error e = {0};
         st_sim *s = st_sim_from_snapshot(t, NULL, &e);
         json_decref(t);
@@ -168,16 +175,19 @@ static int run_base(json_t *snap, int k, double hours, result *r) {
 }
 
 int cli_bench_perf(int argc, char **argv) {
-    int json = 0, quick = 0;
+    int json = 0, quick = 0, threads = 2;
     for (int i = 0; i < argc; i++) {
         if (!strcmp(argv[i], "--json")) json = 1;
         else if (!strcmp(argv[i], "--quick")) quick = 1;
+        else if (!strcmp(argv[i], "--threads") && i + 1 < argc && atoi(argv[i + 1]) >= 1 && atoi(argv[i + 1]) <= 64)
+            threads = atoi(argv[++i]);
         else {
-            fprintf(stderr, "stratum: bench perf [--json] [--quick]\n");
+            fprintf(stderr, "stratum: bench perf [--json] [--quick] [--threads N]\n");
             return 2;
         }
     }
-    result res[4];
+    enum { NRES = 6 };
+    result res[NRES];
     memset(res, 0, sizeof res);
     st_error e = {0};
     json_t *scene = st_scene_preset("paper-fill");
@@ -194,30 +204,36 @@ int cli_bench_perf(int argc, char **argv) {
     }
     json_t *snap = st_sim_snapshot(s);
     st_sim_free(s);
-    const int ks[3] = {1, 4, 10};
-    const double hrs[3] = {quick ? 2.0 : 10.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
-    for (int q = 0; q < 3; q++) {
+    const int ks[5] = {1, 4, 10, 4, 10};
+    const int th[5] = {1, 1, 1, threads, threads};
+    const double hrs[5] = {quick ? 2.0 : 10.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
+    res[0].threads = 1;
+    for (int q = 0; q < 5; q++) {
         result *r = &res[q + 1];
-        snprintf(r->name, sizeof r->name, "base%d", 10 * ks[q]);
+        if (th[q] > 1) snprintf(r->name, sizeof r->name, "base%d_t%d", 10 * ks[q], th[q]);
+        else snprintf(r->name, sizeof r->name, "base%d", 10 * ks[q]);
         r->base = 10.0 * ks[q];
-        if (!json) fprintf(stderr, "bench perf: %s (%d x %d tiles), %g h...\n", r->name, ks[q], ks[q], hrs[q]);
+        r->threads = th[q];
+        if (!json) fprintf(stderr, "bench perf: %s (%d x %d tiles, %d thread%s), %g h...\n", r->name, ks[q], ks[q], th[q],
+                           th[q] > 1 ? "s" : "", hrs[q]);
         result keep = *r;
-        if (run_base(snap, ks[q], hrs[q], r)) {
+        if (run_base(snap, ks[q], hrs[q], th[q], r)) {
             fprintf(stderr, "stratum: bench perf: case %s failed\n", r->name);
             json_decref(snap);
             return 1;
         }
         memcpy(r->name, keep.name, sizeof r->name);
         r->base = keep.base;
+        r->threads = keep.threads;
     }
     json_decref(snap);
     if (json) {
         json_t *cases = json_array();
-        for (int q = 0; q < 4; q++) {
+        for (int q = 0; q < NRES; q++) {
             result *r = &res[q];
             json_array_append_new(
-                cases, json_pack("{s:s, s:f, s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
-                                 r->name, "base_cd", r->base, "cells", r->cells, "pairs_per_step", (json_int_t)r->pairs,
+                cases, json_pack("{s:s, s:i, s:f, s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
+                                 r->name, "threads", r->threads, "base_cd", r->base, "cells", r->cells, "pairs_per_step", (json_int_t)r->pairs,
                                  "steps", (json_int_t)r->steps, "hours", r->hours, "wall_s", r->wall, "cpu_s", r->cpu,
                                  "cell_steps_per_cpu_s", r->cell_steps_per_cpu_s, "wall_s_per_day",
                                  r->per_day, "cell_steps_per_s", r->cell_steps_per_s, "peak_rss_bytes", r->peak_rss,
@@ -225,20 +241,38 @@ int cli_bench_perf(int argc, char **argv) {
                                  r->cells ? r->peak_rss / r->cells : 0, "run_rss_per_cell", r->cells ? r->run_rss / r->cells : 0,
                                  "sim_memory_per_cell", r->cells ? r->sim_mem / r->cells : 0));
         }
-        json_t *o = json_pack("{s:s, s:b, s:i, s:o}", "benchmark", "perf", "quick", quick, "threads", 1, "cases", cases);
+        /* Thread scaling: base40 and base100, threads 1 and N. */
+        json_t *scal = json_array();
+        for (int q = 0; q < 2; q++) {
+            const result *a = &res[2 + q], *b = &res[4 + q];
+            json_array_append_new(scal, json_pack("{s:s, s:i, s:i, s:f, s:f, s:f}", "case", a->name, "cells", b->cells,
+                                                  "threads", b->threads, "wall_s_1", a->wall, "wall_s_n", b->wall,
+                                                  "speedup", b->wall > 0 ? a->wall / b->wall : 0));
+        }
+        json_t *o = json_pack("{s:s, s:b, s:i, s:o, s:o}", "benchmark", "perf", "quick", quick, "threads", threads, "cases",
+                              cases, "thread_scaling", scal);
         char *txt = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(6));
         printf("%s\n", txt);
         free(txt);
         json_decref(o);
     } else {
-        printf("%-8s %6s %8s %9s %7s %8s %7s %10s %11s %8s %10s %10s %10s\n", "case", "base", "cells", "pairs", "steps",
+        printf("%-12s %3s %6s %8s %9s %7s %8s %7s %10s %11s %8s %10s %10s %10s\n", "case", "thr", "base", "cells", "pairs", "steps",
                "wall_s", "cpu_s", "s/sim-day", "Mcellstep/s", "/cpu-s", "peakB/cell", "rssB/cell", "simB/cell");
-        for (int q = 0; q < 4; q++) {
+        for (int q = 0; q < NRES; q++) {
             result *r = &res[q];
-            printf("%-8s %6.0f %8d %9ld %7ld %8.2f %7.2f %10.2f %11.3f %8.3f %10.0f %10.0f %10.0f\n", r->name, r->base,
+            printf("%-12s %3d %6.0f %8d %9ld %7ld %8.2f %7.2f %10.2f %11.3f %8.3f %10.0f %10.0f %10.0f\n", r->name, r->threads, r->base,
                    r->cells, r->pairs, r->steps, r->wall, r->cpu, r->per_day, r->cell_steps_per_s / 1e6,
                    r->cell_steps_per_cpu_s / 1e6, r->cells ? r->peak_rss / r->cells : 0,
                    r->cells ? r->run_rss / r->cells : 0, r->cells ? r->sim_mem / r->cells : 0);
+        }
+        printf("\nthread scaling (threads >= 2: the same cells for any count):\n%-8s %8s %10s %10s %8s\n", "case", "cells", "wall_s 1",
+               "wall_s N", "speed-up");
+        for (int q = 0; q < 2; q++) {
+            const result *a = &res[2 + q], *b = &res[4 + q];
+            char nn[24];
+            snprintf(nn, sizeof nn, "%d", b->threads);
+            printf("%-8s %8d %10.2f %8.2f@%s %8.2f\n", a->name, b->cells, a->wall, b->wall, nn,
+                   b->wall > 0 ? a->wall / b->wall : 0);
         }
     }
     return 0;
