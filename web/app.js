@@ -608,6 +608,12 @@ function cellFilter() {
   return { prolif: $('show-prolif').checked, diff: $('show-diff').checked, attachedOnly: $('attached-only').checked };
 }
 
+// A 404 for a job that was just deleted (by this page or another client) is
+// not an error to show: the next poll of GET /jobs/{id} deselects it.
+function isGone(e, id) {
+  return e instanceof StratumError && e.status === 404 && (id !== state.selected || e.code === 'unknown_job');
+}
+
 async function refreshCells(force = false) {
   if (!state.selected || !view) return;
   const j = state.job;
@@ -619,7 +625,13 @@ async function refreshCells(force = false) {
   }
   state.cellsAt = Date.now();
   const id = state.selected;
-  const doc = await api.cells(id);
+  let doc;
+  try {
+    doc = await api.cells(id);
+  } catch (e) {
+    if (isGone(e, id)) return; // deleted between two polls: refreshSelected says so
+    throw e;
+  }
   if (id !== state.selected) return;
   state.cellsDoc = doc;
   state.cellsT = t;
@@ -653,7 +665,7 @@ function renderJobs() {
     || String(b.id).localeCompare(String(a.id), undefined, { numeric: true }));
   ul.replaceChildren(...jobs.map((j) => el('li', {
     class: `job-item${String(j.id) === state.selected ? ' selected' : ''}`, 'data-job-id': j.id, tabindex: 0,
-    onclick: () => select(String(j.id)), onkeydown: (e) => { if (e.key === 'Enter') select(String(j.id)); },
+    onclick: () => selectSafely(String(j.id)), onkeydown: (e) => { if (e.key === 'Enter') selectSafely(String(j.id)); },
   },
   el('span', { class: 'ji-name', title: j.label || jobName(j) }, j.label || jobName(j), el('span', { class: 'ji-id' }, `#${j.id}`)),
   el('span', { class: `badge ${j.state || ''}` }, j.state || '?'),
@@ -720,6 +732,11 @@ function syncControls() {
   $('btn-set').disabled = running;
 }
 
+// For event handlers: select and show (never leak) any error.
+function selectSafely(id) {
+  select(id).catch((e) => showError(e, 'Selecting the job'));
+}
+
 async function select(id) {
   if (state.selected === id) return;
   state.selected = id;
@@ -736,7 +753,7 @@ async function select(id) {
   updateCharts();
   if (view) view.setCells(null, cellFilter());
   if (id) {
-    await refreshSelected(true);
+    try { await refreshSelected(true); } catch (e) { if (!isGone(e, id)) showError(e, 'Loading the job'); }
     if (state.job) await loadDomain(state.job);
     try { await refreshCells(true); } catch (e) { showError(e, 'Loading cells'); }
   }
@@ -764,7 +781,13 @@ async function refreshSelected(force = false) {
   const t = num(j.t);
   if (force || j.state === 'running' || t !== state.statsJobT) {
     const since = Number.isFinite(state.stats.lastT) ? state.stats.lastT : undefined;
-    const doc = await api.stats(id, { since });
+    let doc;
+    try {
+      doc = await api.stats(id, { since });
+    } catch (e) {
+      if (isGone(e, id)) return; // deleted between api.job and api.stats
+      throw e;
+    }
     if (id !== state.selected) return;
     mergeStats(doc);
     state.statsJobT = t;
