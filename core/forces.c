@@ -120,6 +120,8 @@ typedef struct {
     double m, ld;
     long npairs, clamps, zero;
     double *lam;                              /* per-cell stiffness sums (mode 1) */
+    st_pair_fn fn;                            /* visitor (mode 2) */
+    void *fn_ctx;
 } pctx;
 
 ALWAYS_INLINE void pair(const st_sim *s, const double *pos, double *f, int i, int j, pctx *c, int mode) {
@@ -131,6 +133,11 @@ ALWAYS_INLINE void pair(const st_sim *s, const double *pos, double *f, int i, in
     double d2 = dx * dx + dy * dy + dz * dz;
     if (d2 >= c->rc2) return;
     c->npairs++;
+    if (mode == 2) { /* st_pairs_foreach: hand the pair to the visitor */
+        double dv[3] = {dx, dy, dz};
+        if (c->fn) c->fn(c->fn_ctx, i, j, dv, d2);
+        return;
+    }
     double l = 1.0;
     if (s->sib[i] == j) l = c->ld + (1.0 - c->ld) * s->age[i] / c->m;
     double d = sqrt(d2), ux, uy, uz;
@@ -744,36 +751,10 @@ double st_pair_rest_length(const st_sim *s, int i, int j) {
 
 long st_pairs_foreach(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
     if (bins_build(s, pos)) return -1;
-    const st_params *p = s->P;
-    double w = p->width, dp = p->depth, rc2 = s->rc * s->rc;
-    long count = 0;
-    int nb[27];
-    for (int bz = 0; bz < s->nbz; bz++)
-        for (int by = 0; by < s->nby; by++)
-            for (int bx = 0; bx < s->nbx; bx++) {
-                int b = (bz * s->nby + by) * s->nbx + bx;
-                int b0 = s->bin_start[b], b1 = s->bin_start[b + 1];
-                if (b0 == b1) continue;
-                int m = neighbour_bins(s, bx, by, bz, nb);
-                for (int ii = b0; ii < b1; ii++) {
-                    int i = s->bin_cells[ii];
-                    for (int k = -1; k < m; k++) {
-                        int e0 = k < 0 ? ii + 1 : s->bin_start[nb[k]], e1 = k < 0 ? b1 : s->bin_start[nb[k] + 1];
-                        for (int jj = e0; jj < e1; jj++) {
-                            int j = s->bin_cells[jj];
-                            double d[3] = {pos[3 * j] - pos[3 * i], pos[3 * j + 1] - pos[3 * i + 1],
-                                           pos[3 * j + 2] - pos[3 * i + 2]};
-                            if (d[0] > 0.5 * w) d[0] -= w;
-                            else if (d[0] < -0.5 * w) d[0] += w;
-                            if (d[1] > 0.5 * dp) d[1] -= dp;
-                            else if (d[1] < -0.5 * dp) d[1] += dp;
-                            double d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                            if (d2 >= rc2) continue;
-                            count++;
-                            if (fn) fn(ctx, i, j, d, d2);
-                        }
-                    }
-                }
-            }
-    return count;
+    pctx c;
+    ctx_init(s, &c);
+    c.fn = fn;
+    c.fn_ctx = ctx;
+    pairs_loop(s, pos, NULL, &c, 2);
+    return c.npairs;
 }

@@ -161,6 +161,33 @@ static void ck_free(st_checkpoint *c) {
         c->f = q_;                                                     \
     } while (0)
 
+/* The per-cell arrays of a simulation or a checkpoint, to copy between them. */
+typedef struct {
+    double *pos, *vel, *age, *g1, *anchor;
+    uint8_t *type, *attached;
+    int *sib;
+    long long *id;
+} cells_view;
+
+static cells_view sim_view(st_sim *s) {
+    return (cells_view){s->pos, s->vel, s->age, s->g1, s->anchor, s->type, s->attached, s->sib, s->id};
+}
+static cells_view ck_view(st_checkpoint *c) {
+    return (cells_view){c->pos, c->vel, c->age, c->g1, c->anchor, c->type, c->attached, c->sib, c->id};
+}
+
+static void cells_copy(cells_view d, cells_view s, size_t n) {
+    memcpy(d.pos, s.pos, 3 * n * sizeof(double));
+    memcpy(d.vel, s.vel, 3 * n * sizeof(double));
+    memcpy(d.age, s.age, n * sizeof(double));
+    memcpy(d.g1, s.g1, n * sizeof(double));
+    memcpy(d.anchor, s.anchor, 2 * n * sizeof(double));
+    memcpy(d.type, s.type, n);
+    memcpy(d.attached, s.attached, n);
+    memcpy(d.sib, s.sib, n * sizeof(int));
+    memcpy(d.id, s.id, n * sizeof(long long));
+}
+
 /* Save the cells before the first event of a step changes them. Called by
  * each event just before its first change; a no-op once taken. */
 static int ck_take(st_sim *s) {
@@ -180,16 +207,7 @@ static int ck_take(st_sim *s) {
         if (!c->rng && !(c->rng = gsl_rng_alloc(gsl_rng_mt19937))) return -1;
         c->cap = cap;
     }
-    size_t n = (size_t)s->n;
-    memcpy(c->pos, s->pos, 3 * n * sizeof(double));
-    memcpy(c->vel, s->vel, 3 * n * sizeof(double));
-    memcpy(c->age, s->age, n * sizeof(double));
-    memcpy(c->g1, s->g1, n * sizeof(double));
-    memcpy(c->anchor, s->anchor, 2 * n * sizeof(double));
-    memcpy(c->type, s->type, n);
-    memcpy(c->attached, s->attached, n);
-    memcpy(c->sib, s->sib, n * sizeof(int));
-    memcpy(c->id, s->id, n * sizeof(long long));
+    cells_copy(ck_view(c), sim_view(s), (size_t)s->n);
     gsl_rng_memcpy(c->rng, s->rng);
     c->n = s->n;
     c->next_id = s->next_id;
@@ -204,17 +222,8 @@ static int ck_take(st_sim *s) {
 static void ck_restore(st_sim *s) {
     st_checkpoint *c = &s->ck;
     if (!c->taken) return;
-    size_t n = (size_t)c->n;
     s->n = c->n;
-    memcpy(s->pos, c->pos, 3 * n * sizeof(double));
-    memcpy(s->vel, c->vel, 3 * n * sizeof(double));
-    memcpy(s->age, c->age, n * sizeof(double));
-    memcpy(s->g1, c->g1, n * sizeof(double));
-    memcpy(s->anchor, c->anchor, 2 * n * sizeof(double));
-    memcpy(s->type, c->type, n);
-    memcpy(s->attached, c->attached, n);
-    memcpy(s->sib, c->sib, n * sizeof(int));
-    memcpy(s->id, c->id, n * sizeof(long long));
+    cells_copy(sim_view(s), ck_view(c), (size_t)c->n);
     gsl_rng_memcpy(s->rng, c->rng);
     s->next_id = c->next_id;
     s->deaths_interval = c->deaths_interval;
