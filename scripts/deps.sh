@@ -23,7 +23,7 @@ if [ "$(id -u)" = 0 ]; then
   echo "deps: installing$missing" >&2
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq >/dev/null 2>&1 || apt-get update
-  apt-get install -y -qq --no-install-recommends $missing >/dev/null || apt-get install -y --no-install-recommends $missing
+  apt-get install -y -qq $missing >/dev/null || apt-get install -y $missing
 else
   echo "deps: missing Debian packages. Run:" >&2
   echo "  sudo apt-get install -y$missing" >&2
