@@ -601,24 +601,18 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
 
 static void membrane_forces(const st_sim *s, const double *pos, double *f) {
     const st_params *p = s->P;
-    double w = p->width, dp = p->depth;
     for (int i = 0; i < s->n; i++) {
         if (!s->attached[i]) continue;
         double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
         if (a == 0) continue;
         const double *r = pos + 3 * i;
         if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-            double vx = s->anchor[2 * i] - r[0], vy = s->anchor[2 * i + 1] - r[1], vz = -r[2];
-            if (vx > 0.5 * w) vx -= w;
-            else if (vx < -0.5 * w) vx += w;
-            if (vy > 0.5 * dp) vy -= dp;
-            else if (vy < -0.5 * dp) vy += dp;
-            double da = sqrt(vx * vx + vy * vy + vz * vz);
+            double v[3], da = st_anchor_vector(s, r, i, v);
             if (da <= 0 || da >= p->detach) continue;
             double g = -a * st_adhesion_f(2.0 * da, p->gamma) / da;
-            f[3 * i] += g * vx;
-            f[3 * i + 1] += g * vy;
-            f[3 * i + 2] += g * vz;
+            f[3 * i] += g * v[0];
+            f[3 * i + 1] += g * v[1];
+            f[3 * i + 2] += g * v[2];
         } else {
             double z = r[2];
             if (z <= 0 || z >= p->detach) continue;
@@ -700,12 +694,8 @@ double st_lambda_max(st_sim *s, const double *pos) {
             const double *r = pos + 3 * i;
             double da = p->membrane_mode == ST_MEMBRANE_ANCHOR ? fabs(r[2]) : r[2];
             if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-                double vx = s->anchor[2 * i] - r[0], vy = s->anchor[2 * i + 1] - r[1];
-                if (vx > 0.5 * p->width) vx -= p->width;
-                else if (vx < -0.5 * p->width) vx += p->width;
-                if (vy > 0.5 * p->depth) vy -= p->depth;
-                else if (vy < -0.5 * p->depth) vy += p->depth;
-                da = sqrt(vx * vx + vy * vy + r[2] * r[2]);
+                double v[3];
+                da = st_anchor_vector(s, r, i, v);
             }
             if (da < 0 || da >= p->detach) continue;
             double dg = fabs(2.0 * a * adhesion_df(2.0 * da, p->gamma));

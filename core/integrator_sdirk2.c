@@ -207,12 +207,7 @@ static st_status jacobian(st_sim *s, ws_t *w, const double *pos) {
             const double *r = pos + 3 * i;
             double *D = w->db + 9 * i;
             if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-                double wv[3] = {s->anchor[2 * i] - r[0], s->anchor[2 * i + 1] - r[1], -r[2]};
-                if (wv[0] > 0.5 * p->width) wv[0] -= p->width;
-                else if (wv[0] < -0.5 * p->width) wv[0] += p->width;
-                if (wv[1] > 0.5 * p->depth) wv[1] -= p->depth;
-                else if (wv[1] < -0.5 * p->depth) wv[1] += p->depth;
-                double da = sqrt(wv[0] * wv[0] + wv[1] * wv[1] + wv[2] * wv[2]);
+                double wv[3], da = st_anchor_vector(s, r, i, wv);
                 if (da <= 0 || da >= p->detach) continue;
                 /* F = hh(da) w/da, hh = -a f(2 da); dF/dr = -(hh' ww^T + hh/da (I - ww^T)) */
                 double hh = -a * st_adhesion_f(2.0 * da, p->gamma), hd = -2.0 * a * adh_df(2.0 * da, p->gamma);

@@ -3,6 +3,7 @@
 #ifndef STRATUM_INTERNAL_H
 #define STRATUM_INTERNAL_H
 
+#include <math.h>
 #include <stdint.h>
 #include <gsl/gsl_rng.h>
 #include <gsl/gsl_histogram.h>
@@ -327,6 +328,20 @@ void st_pool_free(struct st_pool *pool);
 
 /* presets.c (numerics): the packed tissue of core/fixture_tissue.c as a cells object {"list": [...]}. */
 json_t *st_fixture_tissue_cells(void);
+
+/* The vector v from a cell at r (index i) to its attachment point (x, y with
+ * the minimum image, z = 0); returns |v|. */
+static inline double st_anchor_vector(const st_sim *s, const double *r, int i, double v[3]) {
+    double w = s->P->width, d = s->P->depth;
+    v[0] = s->anchor[2 * i] - r[0];
+    v[1] = s->anchor[2 * i + 1] - r[1];
+    v[2] = -r[2];
+    if (v[0] > 0.5 * w) v[0] -= w;
+    else if (v[0] < -0.5 * w) v[0] += w;
+    if (v[1] > 0.5 * d) v[1] -= d;
+    else if (v[1] < -0.5 * d) v[1] += d;
+    return sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+}
 
 /* sim.c */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);

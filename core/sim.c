@@ -336,12 +336,8 @@ static int detach(st_sim *s) {
         const double *r = s->pos + 3 * i;
         double da;
         if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-            double vx = s->anchor[2 * i] - r[0], vy = s->anchor[2 * i + 1] - r[1];
-            if (vx > 0.5 * p->width) vx -= p->width;
-            else if (vx < -0.5 * p->width) vx += p->width;
-            if (vy > 0.5 * p->depth) vy -= p->depth;
-            else if (vy < -0.5 * p->depth) vy += p->depth;
-            da = sqrt(vx * vx + vy * vy + r[2] * r[2]);
+            double v[3];
+            da = st_anchor_vector(s, r, i, v);
         } else {
             da = r[2];
         }
