@@ -285,3 +285,59 @@ fail:
     st_sim_free(s);
     return NULL;
 }
+
+/* ----- tiling ------------------------------------------------------------- */
+
+json_t *st_snapshot_tile(json_t *snap, int k, st_error *err) {
+    json_t *c0 = json_object_get(snap, "cells"), *ids = json_object_get(c0, "id");
+    json_t *dom = json_object_get(json_object_get(snap, "scene"), "domain");
+    if (!json_is_object(snap) || !json_is_array(ids) || !json_is_object(dom)) {
+        st_error_set(err, ST_ERR_INVALID, "snapshot", "not a Stratum snapshot (cells.id and scene.domain are needed)");
+        return NULL;
+    }
+    if (k < 1 || k > 1000) {
+        st_error_set(err, ST_ERR_INVALID, "k", "the tiling factor must be in [1, 1000], got %d", k);
+        return NULL;
+    }
+    json_t *out = json_deep_copy(snap);
+    json_t *c = json_object_get(out, "cells");
+    json_t *scene = json_object_get(out, "scene");
+    dom = json_object_get(scene, "domain");
+    double w = json_number_value(json_object_get(dom, "width")), d = json_number_value(json_object_get(dom, "depth"));
+    json_object_set_new(dom, "width", json_real(w * k));
+    json_object_set_new(dom, "depth", json_real(d * k));
+    json_t *lim = json_object_get(scene, "limits");
+    if (lim) json_object_set_new(lim, "max_cells", json_integer(10000000));
+    size_t n = json_array_size(ids);
+    long long maxid = 0;
+    for (size_t i = 0; i < n; i++) {
+        long long id = json_integer_value(json_array_get(ids, i));
+        if (id > maxid) maxid = id;
+    }
+    const char *key;
+    json_t *src;
+    json_object_foreach(c0, key, src) {
+        if (!json_is_array(src) || json_array_size(src) != n) continue;
+        int isx = !strcmp(key, "x") || !strcmp(key, "anchor_x"), isy = !strcmp(key, "y") || !strcmp(key, "anchor_y");
+        int isid = !strcmp(key, "id"), issib = !strcmp(key, "sibling_index");
+        json_t *dst = json_array();
+        for (int ty = 0; ty < k; ty++)
+            for (int tx = 0; tx < k; tx++) {
+                long tile_no = (long)ty * k + tx;
+                for (size_t i = 0; i < n; i++) {
+                    json_t *v = json_array_get(src, i);
+                    if (isx) json_array_append_new(dst, json_real(json_number_value(v) + tx * w));
+                    else if (isy) json_array_append_new(dst, json_real(json_number_value(v) + ty * d));
+                    else if (isid) json_array_append_new(dst, json_integer(json_integer_value(v) + tile_no * (maxid + 1)));
+                    else if (issib) {
+                        json_int_t j = json_integer_value(v);
+                        json_array_append_new(dst, json_integer(j >= 0 ? j + tile_no * (json_int_t)n : -1));
+                    } else
+                        json_array_append_new(dst, json_copy(v));
+                }
+            }
+        json_object_set_new(c, key, dst);
+    }
+    json_object_set_new(out, "next_id", json_integer((long long)k * k * (maxid + 1)));
+    return out;
+}

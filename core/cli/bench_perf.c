@@ -87,54 +87,15 @@ static int timed_run(st_sim *s, double hours, result *r) {
 
 /* The snapshot of a filled 10 x 10 tissue, tiled k x k, ending `hours` later. */
 static json_t *tile(json_t *snap, int k, double hours, int threads) {
-    json_t *out = json_deep_copy(snap);
-    json_t *c = json_object_get(out, "cells"), *c0 = json_object_get(snap, "cells");
-    json_t *scene = json_object_get(out, "scene"), *dom = json_object_get(scene, "domain");
-    double w = json_number_value(json_object_get(dom, "width")), d = json_number_value(json_object_get(dom, "depth"));
-    json_object_set_new(dom, "width", json_real(w * k));
-    json_object_set_new(dom, "depth", json_real(d * k));
-    json_t *lim = json_object_get(scene, "limits");
-    if (lim) json_object_set_new(lim, "max_cells", json_integer(10000000));
+    json_t *out = st_snapshot_tile(snap, k, NULL);
+    if (!out) return NULL;
+    json_t *scene = json_object_get(out, "scene");
     json_t *par = json_object_get(scene, "parallel");
     if (par) json_object_set_new(par, "threads", json_integer(threads));
     else json_object_set_new(scene, "parallel", json_pack("{s:i}", "threads", threads));
     double t = json_number_value(json_object_get(out, "t"));
     json_object_set_new(scene, "hours", json_real(t + hours + 1));
     json_object_del(scene, "phases");
-    size_t n = json_array_size(json_object_get(c0, "id"));
-    long long maxid = 0;
-    for (size_t i = 0; i < n; i++) {
-        long long id = json_integer_value(json_array_get(json_object_get(c0, "id"), i));
-        if (id > maxid) maxid = id;
-    }
-    static const char *const cols[] = {"id", "type", "x", "y", "z", "vx", "vy", "vz", "age", "g1",
-                                       "attached", "anchor_x", "anchor_y", "sibling_index", NULL};
-    for (int q = 0; cols[q]; q++) {
-        json_t *src = json_object_get(c0, cols[q]);
-        if (!src) continue;
-        json_t *dst = json_array();
-        for (int ty = 0; ty < k; ty++)
-            for (int tx = 0; tx < k; tx++) {
-                long tile_no = (long)ty * k + tx;
-                for (size_t i = 0; i < n; i++) {
-                    json_t *v = json_array_get(src, i);
-                    const char *col = cols[q];
-                    if (!strcmp(col, "x") || !strcmp(col, "anchor_x"))
-                        json_array_append_new(dst, json_real(json_number_value(v) + tx * w));
-                    else if (!strcmp(col, "y") || !strcmp(col, "anchor_y"))
-                        json_array_append_new(dst, json_real(json_number_value(v) + ty * d));
-                    else if (!strcmp(col, "id"))
-                        json_array_append_new(dst, json_integer(json_integer_value(v) + tile_no * (maxid + 1)));
-                    else if (!strcmp(col, "sibling_index")) {
-                        json_int_t j = json_integer_value(v);
-                        json_array_append_new(dst, json_integer(j >= 0 ? j + tile_no * (json_int_t)n : -1));
-                    } else
-                        json_array_append_new(dst, json_copy(v));
-                }
-            }
-        json_object_set_new(c, cols[q], dst);
-    }
-    json_object_set_new(out, "next_id", json_integer((long long)k * k * (maxid + 1)));
     return out;
 }
 

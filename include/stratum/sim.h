@@ -134,6 +134,11 @@ json_t *st_sim_stats_json(const st_sim *sim, double since);
 json_t *st_sim_cells_json(const st_sim *sim);
 /* Snapshot document: everything needed to continue bit-identically. */
 json_t *st_sim_snapshot(const st_sim *sim);
+/* A snapshot of the same tissue repeated k x k times over a base k times as
+ * wide and deep (new unique ids, dividing pairs kept within their tile,
+ * limits.max_cells raised): a filled tissue at scale without growing it.
+ * New reference, or NULL with *err set. */
+json_t *st_snapshot_tile(json_t *snapshot, int k, st_error *err);
 
 /* ===== Numerics: the work-precision report ============================ */
 

@@ -224,49 +224,8 @@ static void check_equivalence(st_sim *s, const char *what) {
 
 /* ----- parallel: the threaded kernel ---------------------------------------- */
 
-/* The snapshot of a tissue tiled k x k (every cell copied, new unique ids,
- * dividing pairs within their tile), as `stratum bench perf` builds it. */
-static json_t *tile_snapshot(json_t *snap, int k) {
-    json_t *out = json_deep_copy(snap);
-    json_t *c = json_object_get(out, "cells"), *c0 = json_object_get(snap, "cells");
-    json_t *scene = json_object_get(out, "scene"), *dom = json_object_get(scene, "domain");
-    double w = json_number_value(json_object_get(dom, "width")), d = json_number_value(json_object_get(dom, "depth"));
-    json_object_set_new(dom, "width", json_real(w * k));
-    json_object_set_new(dom, "depth", json_real(d * k));
-    json_t *lim = json_object_get(scene, "limits");
-    if (lim) json_object_set_new(lim, "max_cells", json_integer(10000000));
-    size_t n = json_array_size(json_object_get(c0, "id"));
-    long long maxid = 0;
-    for (size_t i = 0; i < n; i++) {
-        long long id = json_integer_value(json_array_get(json_object_get(c0, "id"), i));
-        if (id > maxid) maxid = id;
-    }
-    const char *key;
-    json_t *src;
-    json_object_foreach(c0, key, src) {
-        if (!json_is_array(src) || json_array_size(src) != n) continue;
-        json_t *dst = json_array();
-        for (int t = 0; t < k * k; t++)
-            for (size_t i = 0; i < n; i++) {
-                json_t *v = json_array_get(src, i);
-                if (!strcmp(key, "x") || !strcmp(key, "anchor_x"))
-                    json_array_append_new(dst, json_real(json_number_value(v) + (t % k) * w));
-                else if (!strcmp(key, "y") || !strcmp(key, "anchor_y"))
-                    json_array_append_new(dst, json_real(json_number_value(v) + (t / k) * d));
-                else if (!strcmp(key, "id"))
-                    json_array_append_new(dst, json_integer(json_integer_value(v) + t * (maxid + 1)));
-                else if (!strcmp(key, "sibling_index")) {
-                    json_int_t j = json_integer_value(v);
-                    json_array_append_new(dst, json_integer(j >= 0 ? j + t * (json_int_t)n : -1));
-                } else
-                    json_array_append_new(dst, json_copy(v));
-            }
-        json_object_set(c, key, dst);
-        json_decref(dst);
-    }
-    json_object_set_new(out, "next_id", json_integer((long long)k * k * (maxid + 1)));
-    return out;
-}
+/* The snapshot of a tissue tiled k x k, as `stratum bench perf` builds it. */
+static json_t *tile_snapshot(json_t *snap, int k) { return st_snapshot_tile(snap, k, NULL); }
 
 static st_sim *restore_threads(json_t *snap, int threads) {
     json_t *ov = threads > 0 ? json_pack("{s:i}", "parallel.threads", threads) : NULL;
