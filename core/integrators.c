@@ -5,7 +5,7 @@
 
 #include "internal.h"
 
-#define ST_INTEGRATOR_LIST(X) X(euler) X(bs23) X(sdirk2) X(rkc)
+#define ST_INTEGRATOR_LIST(X) X(euler) X(bs23) X(sdirk2) X(rkc) X(ros2)
 
 #define DECLARE(n) extern const st_integrator st_integrator_##n;
 ST_INTEGRATOR_LIST(DECLARE)
