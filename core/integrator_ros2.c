@@ -40,7 +40,7 @@
  * W is symmetric and, in practice, positive definite (I + gamma h times a
  * sum of PSD radial terms and small tangential ones). CG stops when h times
  * the largest per-cell norm of the preconditioned residual is below
- * max(integrator.newton_tol, 1e-3 integrator.tol) CD (the displacement the
+ * max(integrator.newton_tol, 1e-2 integrator.tol) CD (the displacement the
  * inexact solve leaves), after at most 10 integrator.max_iter iterations. On
  * breakdown (p^T W p <= 0, or not finite) or non-convergence the sub-step is
  * rejected and halved.
@@ -75,6 +75,7 @@
 #include <string.h>
 
 #include "internal.h"
+#include "rosw.h"
 
 #define NV 10          /* vectors of 3 cap doubles */
 
@@ -458,7 +459,7 @@ static st_status ros2_step(st_sim *s, double dt, st_error *err) {
     memcpy(f0, s->vel, sizeof(double) * n3);
     /* J at y = s->pos: the list of st_rhs is valid there (pos is wrapped). */
     if (assemble(s, w, s->pos)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory in ros2 at t = %g h", s->t);
-    double atol = fmax(p->newton_tol, 1e-3 * tol);
+    double atol = fmax(p->newton_tol, 1e-2 * tol);
     int maxit = 10 * p->max_iter;
 
     double h = s->integ_h;
@@ -552,7 +553,6 @@ const st_integrator st_integrator_ros2 = {
     .step = ros2_step,
 };
 
-/* Diagnostics (bench, tests): linear solves, CG iterations and J assemblies so far. */
 void st_ros2_counters(const st_sim *s, long *solves, long *iters, long *assemblies, long *pairs) {
     const ws_t *w = s->integ_ws_free == ws_free ? s->integ_ws : NULL;
     *solves = w ? w->solves : 0;

@@ -11,7 +11,8 @@
  *               integrator's, not the random re-placement's). The event step is
  *               1/120 h for bs23/sdirk2; euler at dt = 1/120/m projects every
  *               (shorter) step, as a user running euler at that dt would.
- * rkc (RKC2) gets the same event steps as bs23/sdirk2.
+ * rkc (RKC2) and ros2 (Rosenbrock-W) get the same event steps as bs23/sdirk2;
+ * ros2 rows also carry their linear solves and CG iterations.
  * Timing: every run is repeated `repeats` times (3; 1 with quick) and the
  * median wall time is reported with the min and max (the machine is shared;
  * the runs are deterministic, and a repeat that differs is flagged). The
@@ -35,6 +36,7 @@
 #include <gsl/gsl_cdf.h>
 
 #include "internal.h"
+#include "rosw.h"
 
 static double now_s(void) {
     struct timespec ts;
@@ -47,6 +49,7 @@ typedef struct {
     double dt, tol;
     double wall, wall_min, wall_max, rms, max, order;
     long evals, accepted, rejected;
+    long solves, cg_iters;   /* ros2: linear solves and CG iterations (first repeat) */
     st_status rc;
     char msg[512];
     int n;
@@ -115,6 +118,8 @@ static st_status run_one(json_t *base, double hours, int repeats, run_t *r, st_e
             r->evals = s->nevals;
             r->accepted = s->accepted;
             r->rejected = s->rejected;
+            long as, np;
+            st_ros2_counters(s, &r->solves, &r->cg_iters, &as, &np);
             snprintf(r->msg, sizeof r->msg, "%s", r->rc ? e.message : "");
             r->n = s->n;
             r->pos = malloc(sizeof(double) * 3 * (size_t)(s->n ? s->n : 1));
@@ -166,6 +171,10 @@ static json_t *run_json(const run_t *r) {
                           "evals", (json_int_t)r->evals, "accepted", (json_int_t)r->accepted, "rejected",
                           (json_int_t)r->rejected, "rms", jnum(r->rms), "max", jnum(r->max), "order", jnum(r->order),
                           "status", st_status_name(r->rc));
+    if (r->solves) {
+        json_object_set_new(o, "lin_solves", json_integer(r->solves));
+        json_object_set_new(o, "cg_iters", json_integer(r->cg_iters));
+    }
     if (r->rc) json_object_set_new(o, "message", json_string(r->msg));
     return o;
 }
@@ -197,6 +206,7 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     static const double tol_bs[] = {1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 0};
     static const double tol_sd[] = {3e-2, 1e-2, 1e-3, 1e-4, 1e-5, 0};
     static const double tol_rkc[] = {1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5, 1e-6, 0};
+    static const double tol_ros[] = {3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5, 1e-6, 0};
     const double *edt = event_dt > 1.0 / 120 + 1e-12 ? euler_dt_off : euler_dt_mem;
     run_t runs[40];
     int nr = 0;
@@ -216,6 +226,10 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     for (int k = 0; tol_rkc[k]; k++) {
         if (quick && tol_rkc[k] < 1e-5) continue;
         runs[nr++] = (run_t){.method = "rkc", .dt = event_dt, .tol = tol_rkc[k]};
+    }
+    for (int k = 0; tol_ros[k]; k++) {
+        if (quick && tol_ros[k] < 1e-5) continue;
+        runs[nr++] = (run_t){.method = "ros2", .dt = event_dt, .tol = tol_ros[k]};
     }
     run_t ref = {.method = "bs23", .dt = event_dt, .tol = quick ? 1e-8 : 1e-9};
     st_status rc = run_one(scene, hours, 1, &ref, err);
@@ -246,12 +260,14 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     double ew, ee, bw = INFINITY, be = NAN;
     const char *best = "euler";
     cost_at(runs, nr, "euler", 1e-4, &ew, &ee);
-    static const char *const methods[] = {"euler", "bs23", "sdirk2", "rkc", NULL};
+    static const char *const methods[] = {"euler", "bs23", "sdirk2", "rkc", "ros2", NULL};
     json_t *at = json_object();
     for (int m = 0; methods[m]; m++) {
         double w, e;
         cost_at(runs, nr, methods[m], 1e-4, &w, &e);
-        json_object_set_new(at, methods[m], json_pack("{s:o, s:o}", "wall_s", jnum(w), "evals", jnum(e)));
+        /* x_euler: how many times cheaper than euler at the same error */
+        json_object_set_new(at, methods[m], json_pack("{s:o, s:o, s:o, s:o}", "wall_s", jnum(w), "evals", jnum(e),
+                                                      "x_euler_wall", jnum(ew / w), "x_euler_evals", jnum(ee / e)));
         if (w < bw) {
             bw = w;
             be = e;

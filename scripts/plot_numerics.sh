@@ -7,7 +7,7 @@ set -eu
 csv=${1:-numerics.csv}; out=${2:-docs/numerics.png}
 tmp=$(mktemp -d)
 for c in events-off membrane; do
-  for m in euler bs23 sdirk2 rkc; do
+  for m in euler bs23 sdirk2 rkc ros2; do
     awk -F, -v c=$c -v m=$m 'NR>1 && $1==c && $2==m && $12=="ok" && $9>0 {print $5, $9}' "$csv" > "$tmp/$c-$m.dat"
   done
 done
@@ -25,12 +25,14 @@ set title "events-off (packed tissue, 1352 cells, 2 h)"
 plot "$tmp/events-off-euler.dat" w lp pt 7 t "euler (dt 1/30..1/960)", \
      "$tmp/events-off-bs23.dat" w lp pt 5 t "bs23 (tol 1e-2..1e-6)", \
      "$tmp/events-off-sdirk2.dat" w lp pt 9 t "sdirk2 (tol 3e-2..1e-5)", \
-     "$tmp/events-off-rkc.dat" w lp pt 11 t "rkc (tol 1e-2..1e-6)", 1e-4 w l dt 2 lc rgb "gray" t "1e-4 CD"
+     "$tmp/events-off-rkc.dat" w lp pt 11 t "rkc (tol 1e-2..1e-6)", \
+     "$tmp/events-off-ros2.dat" w lp pt 13 t "ros2 (tol 3e-2..1e-6)", 1e-4 w l dt 2 lc rgb "gray" t "1e-4 CD"
 set title "membrane projection on (events every 1/120 h)"
 plot "$tmp/membrane-euler.dat" w lp pt 7 t "euler (dt 1/120..1/960)", \
      "$tmp/membrane-bs23.dat" w lp pt 5 t "bs23", \
      "$tmp/membrane-sdirk2.dat" w lp pt 9 t "sdirk2", \
-     "$tmp/membrane-rkc.dat" w lp pt 11 t "rkc", 1e-4 w l dt 2 lc rgb "gray" t "1e-4 CD"
+     "$tmp/membrane-rkc.dat" w lp pt 11 t "rkc", \
+     "$tmp/membrane-ros2.dat" w lp pt 13 t "ros2", 1e-4 w l dt 2 lc rgb "gray" t "1e-4 CD"
 unset multiplot
 GP
 rm -rf "$tmp"

@@ -73,10 +73,17 @@ int cli_bench_numerics(int argc, char **argv) {
             long long ev = json_integer_value(json_object_get(row, "evals")),
                       ac = json_integer_value(json_object_get(row, "accepted")),
                       rj = json_integer_value(json_object_get(row, "rejected"));
-            if (!as_json)
-                printf("%-7s %10.6g %8.3g %8.3f %7lld %7lld %6lld %10.3e %10.3e %6.2f %s\n", m, num(row, "dt"),
+            if (!as_json) {
+                printf("%-7s %10.6g %8.3g %8.3f %7lld %7lld %6lld %10.3e %10.3e %6.2f %s", m, num(row, "dt"),
                        num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
                        num(row, "order"), st);
+                json_t *cg = json_object_get(row, "cg_iters");
+                if (cg) /* ros2: its linear solves */
+                    printf("  (%lld solves, %lld CG iterations)",
+                           (long long)json_integer_value(json_object_get(row, "lin_solves")),
+                           (long long)json_integer_value(cg));
+                printf("\n");
+            }
             if (cf)
                 fprintf(cf, "%s,%s,%.10g,%.3g,%.6g,%lld,%lld,%lld,%.6e,%.6e,%.4g,%s,%.6g,%.6g\n", cn, m, num(row, "dt"),
                         num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
@@ -88,7 +95,8 @@ int cli_bench_numerics(int argc, char **argv) {
             const char *mk;
             json_t *mc;
             json_object_foreach(json_object_get(at, "cost"), mk, mc)
-                printf(" %s %.3f s / %.0f evals;", mk, num(mc, "wall_s"), num(mc, "evals"));
+                printf(" %s %.3f s / %.0f evals (%.1fx / %.1fx euler);", mk, num(mc, "wall_s"), num(mc, "evals"),
+                       num(mc, "x_euler_wall"), num(mc, "x_euler_evals"));
             printf("\nat RMS 1e-4 CD: best %s, %.1fx faster than euler in wall time (%.1fx in force evaluations)\n",
                    json_string_value(json_object_get(at, "best")), num(at, "speedup_wall"), num(at, "speedup_evals"));
         }

@@ -7,6 +7,7 @@
 
 #include "check.h"
 #include "internal.h"
+#include "rosw.h"
 
 void st_sdirk2_jv_test(st_sim *s, const double *v, double *out, double *secs);
 
@@ -115,8 +116,9 @@ int main(void) {
     const double H = 0.5; /* span of the events-off checks, h */
 
     /* --- integrators are registered and named ------------------------------- */
-    CHECK(st_integrator_find("bs23") > 0 && st_integrator_find("sdirk2") > 0 && st_integrator_find("rkc") > 0,
-          "bs23, sdirk2 and rkc are registered");
+    CHECK(st_integrator_find("bs23") > 0 && st_integrator_find("sdirk2") > 0 && st_integrator_find("rkc") > 0 &&
+              st_integrator_find("ros2") > 0,
+          "bs23, sdirk2, rkc and ros2 are registered");
 
     /* --- the analytic Jacobian matches finite differences of st_rhs ------------ */
     {
@@ -209,6 +211,39 @@ int main(void) {
         CHECK(within, "rkc: max error stays within [1e-3, 10] x tol for tol = 1e-3 .. 1e-6");
     }
 
+    {
+        /* ros2 over 0.5 h (measured: max/tol 0.19 .. 0.43, RMS 9.9e-5 .. 1.5e-7, order in
+         * work ~2.0 from tol 1e-2 to 1e-5, 3-5 CG iterations per solve). */
+        const double tols[] = {1e-2, 1e-3, 1e-4, 1e-5};
+        double prev = INFINITY, rprev = INFINITY, r0 = 0, r3 = 0;
+        long ev0 = 0, ev3 = 0;
+        int mono = 1, within = 1, cg_ok = 1;
+        for (int k = 0; k < 4; k++) {
+            st_sim *a = run_mech("ros2", 0.25, tols[k], H);
+            double r, m;
+            long solves, iters, asm_, np;
+            dist(a, ref, &r, &m);
+            st_ros2_counters(a, &solves, &iters, &asm_, &np);
+            printf("# ros2 tol %g: rms %.3g max %.3g (max/tol %.2f), %ld evals, %ld rejected, %ld solves, %.1f CG "
+                   "iterations per solve, %ld stiff pairs\n",
+                   tols[k], r, m, m / tols[k], a->nevals, a->rejected, solves, solves ? (double)iters / solves : 0.0, np);
+            if (!(m < prev && r < rprev)) mono = 0;
+            if (!(m <= 2 * tols[k] && m >= 0.05 * tols[k])) within = 0;
+            if (!(solves >= a->accepted && iters > 0 && iters <= 20 * solves && np > 1000)) cg_ok = 0;
+            if (k == 0) r0 = r, ev0 = a->nevals;
+            if (k == 3) r3 = r, ev3 = a->nevals;
+            prev = m;
+            rprev = r;
+            st_sim_free(a);
+        }
+        double order = log(r0 / r3) / log((double)ev3 / ev0);
+        CHECK(mono, "ros2: RMS and max error decrease with the tolerance over three decades");
+        CHECK(within, "ros2: max error stays within [0.05, 2] x tol for tol = 1e-2 .. 1e-5");
+        CHECK(order >= 1.5, "ros2: observed order in work %.2f >= 1.5 (tol 1e-2 .. 1e-5, %ld .. %ld evaluations)", order,
+              ev0, ev3);
+        CHECK(cg_ok, "ros2: two solves per sub-step, at most 20 CG iterations per solve, > 1000 stiff pairs");
+    }
+
     /* --- the power-iteration stiffness estimate against Gershgorin and euler ------- */
     {
         st_sim *s = make("mechanics", NULL, &e);
@@ -243,8 +278,8 @@ int main(void) {
 
     /* --- determinism and snapshots of the adaptive state ------------------------ */
     {
-        const char *const meth[] = {"bs23", "sdirk2", "rkc"};
-        for (int k = 0; k < 3; k++) {
+        const char *const meth[] = {"bs23", "sdirk2", "rkc", "ros2"};
+        for (int k = 0; k < 4; k++) {
             char a[64];
             snprintf(a, sizeof a, "integrator.method=\"%s\"", meth[k]);
             const char *kv[] = {a, "integrator.tol=1e-3", NULL};
@@ -314,9 +349,9 @@ int main(void) {
             CHECK(rc == ST_OK && all_finite(s), "%s: resumes at dt = %.3g h (%s)", names[k], small_dt[k], rc ? e2.message : "ok");
             st_sim_free(s);
 
-            st_sim *r[3];
-            const char *const meth[] = {"bs23", "sdirk2", "rkc"};
-            for (int m = 0; m < 3; m++) {
+            st_sim *r[4];
+            const char *const meth[] = {"bs23", "sdirk2", "rkc", "ros2"};
+            for (int m = 0; m < 4; m++) {
                 char a[64];
                 snprintf(a, sizeof a, "integrator.method=\"%s\"", meth[m]);
                 const char *kv[] = {a, "integrator.tol=1e-3", NULL};
@@ -331,9 +366,12 @@ int main(void) {
             CHECK(mx < 0.1 && rms < 0.01, "%s: bs23 and sdirk2 agree (rms %.2g, max %.2g CD)", names[k], rms, mx);
             dist(r[2], r[0], &rms, &mx);
             CHECK(mx < 0.1 && rms < 0.01, "%s: rkc agrees with bs23 (rms %.2g, max %.2g CD)", names[k], rms, mx);
+            dist(r[3], r[0], &rms, &mx);
+            CHECK(mx < 0.1 && rms < 0.01, "%s: ros2 agrees with bs23 (rms %.2g, max %.2g CD)", names[k], rms, mx);
             st_sim_free(r[0]);
             st_sim_free(r[1]);
             st_sim_free(r[2]);
+            st_sim_free(r[3]);
         }
     }
 
