@@ -235,11 +235,13 @@ static void ctx_init(const st_sim *s, pctx *c) {
 /* ----- fast exp and log for the kernel ---------------------------------------
  *
  * Branch-free, table-free and written with plain integer and double
- * arithmetic, so the compiler vectorises the kernel loop around them with any
- * instruction set (no libm call, no -ffast-math). Both are within ~1 ulp of
- * glibc's (tests/unit/test_perf_equiv.c checks 1e-15 relative over their
- * ranges); the results depend only on IEEE double arithmetic, hence are the
- * same for every build that compiles this file with -ffp-contract=off. */
+ * arithmetic and fma(), so the compiler vectorises the kernel loops around
+ * them (no -ffast-math; fma() is one instruction in the x86-64-v3/v4 clones,
+ * a libm call, as exact and slower, in the baseline one). Both are within
+ * ~1 ulp of glibc's (tests/unit/test_perf_equiv.c checks 1e-15 relative over
+ * their ranges); the results depend only on IEEE double arithmetic with a
+ * correctly rounded fma, hence are the same for every build that compiles
+ * this file with -ffp-contract=off. */
 
 static inline double bits_to_d(uint64_t u) {
     double x;
@@ -260,17 +262,17 @@ static inline uint64_t d_to_bits(double x) {
  * below 1e-307 absolute); NaN in, NaN out. */
 static inline double fast_exp(double x) {
     double xc = x < -708.0 ? -708.0 : (x > 709.0 ? 709.0 : x);
-    double t = xc * 1.4426950408889634074 + SHIFTER;
+    double t = fma(xc, 1.4426950408889634074, SHIFTER);
     double kf = t - SHIFTER;
-    double r = (xc - kf * LN2_HI) - kf * LN2_LO; /* |r| <= 0.3466 */
+    double r = fma(-kf, LN2_LO, fma(-kf, LN2_HI, xc)); /* |r| <= 0.3466 */
     /* Taylor to r^13 (truncation < 4e-18), by Estrin's scheme: a short
      * dependency chain, so the vectorised loop is not latency bound. */
     double r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
-    double a0 = 1.0 + r, a1 = 0.5 + r * (1.0 / 6.0), a2 = 1.0 / 24.0 + r * (1.0 / 120.0),
-           a3 = 1.0 / 720.0 + r * (1.0 / 5040.0), a4 = 1.0 / 40320.0 + r * (1.0 / 362880.0),
-           a5 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0), a6 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
-    double b0 = a0 + r2 * a1, b1 = a2 + r2 * a3, b2 = a4 + r2 * a5;
-    double p = (b0 + r4 * b1) + r8 * (b2 + r4 * a6);
+    double a0 = 1.0 + r, a1 = fma(r, 1.0 / 6.0, 0.5), a2 = fma(r, 1.0 / 120.0, 1.0 / 24.0),
+           a3 = fma(r, 1.0 / 5040.0, 1.0 / 720.0), a4 = fma(r, 1.0 / 362880.0, 1.0 / 40320.0),
+           a5 = fma(r, 1.0 / 39916800.0, 1.0 / 3628800.0), a6 = fma(r, 1.0 / 6227020800.0, 1.0 / 479001600.0);
+    double b0 = fma(r2, a1, a0), b1 = fma(r2, a3, a2), b2 = fma(r2, a5, a4);
+    double p = fma(r8, fma(r4, a6, b2), fma(r4, b1, b0));
     /* 2^k from the low bits of t: k = bits(t) - bits(SHIFTER). */
     uint64_t k = d_to_bits(t) - 0x4338000000000000ULL;
     double sc = bits_to_d((k + 1023) << 52);
@@ -290,16 +292,17 @@ static inline double fast_log(double x) {
     e += big ? 1 : 0;
     double dk = bits_to_d(0x4338000000000000ULL + e) - SHIFTER; /* (double)e */
     double f = m - 1.0, hfsq = 0.5 * f * f, sd = f / (2.0 + f), z = sd * sd, w = z * z;
-    double t1 = w * (3.999999999940941908e-01 + w * (2.222219843214978396e-01 + w * 1.531383769920937332e-01));
-    double t2 = z * (6.666666666666735130e-01 +
-                     w * (2.857142874366239149e-01 + w * (1.818357216161805012e-01 + w * 1.479819860511658591e-01)));
+    double t1 = w * fma(w, fma(w, 1.531383769920937332e-01, 2.222219843214978396e-01), 3.999999999940941908e-01);
+    double t2 = z * fma(w, fma(w, fma(w, 1.479819860511658591e-01, 1.818357216161805012e-01), 2.857142874366239149e-01),
+                        6.666666666666735130e-01);
     double R = t2 + t1;
-    return dk * LN2_HI - ((hfsq - (sd * (hfsq + R) + dk * LN2_LO)) - f);
+    return dk * LN2_HI - ((hfsq - fma(sd, hfsq + R, dk * LN2_LO)) - f);
 }
 
-/* ----- the pair kernel over the Verlet list ------------------------------------
+/* ----- the threaded kernel's law over the Verlet list ------------------------
  *
- * Rows are taken in blocks of ST_NL_BLOCK cells. For a block:
+ * parallel.threads > 1 (the serial kernel is below). Rows are taken in
+ * blocks of ST_NL_BLOCK cells. For a block:
  *  A. gather (scalar): r_j - r_i of every candidate, in list order;
  *  B. law (vectorised, one clone per instruction set, chosen at load time):
  *     minimum image, d, and repulsion and adhesion both evaluated and selected
@@ -311,7 +314,9 @@ static inline double fast_log(double x) {
  * positions and the array order only (adding an exact zero never changes a
  * sum that starts at +0), so the forces do not depend on when the list was
  * built. The lanes of B are independent IEEE operations (no FMA contraction:
- * -ffp-contract=off), so every clone gives the same bits. */
+ * -ffp-contract=off), so every clone gives the same bits. This evaluates the
+ * log and both exps for every candidate; the serial kernel packs the lanes
+ * by branch first, which is why it is ~20% faster per thread. */
 
 typedef struct {
     double w, d, hw, hd, rc2, k, lfloor, alpha, gamma, c, ec;
@@ -367,64 +372,246 @@ static void law_block(long m, double *restrict DX, double *restrict DY, double *
     out->zero += zero;
 }
 
+/* ----- the serial kernel: lanes packed by the branch of the law -------------
+ *
+ * parallel.threads = 1. Per block of ST_SER_BLOCK rows:
+ *  A. pack (one pass; AVX-512 gathers and compress where the CPU has them,
+ *     else a branch-free scalar loop building the same lists): for every
+ *     candidate j of row i, r_j - r_i (minimum image) and d^2; the repulsive
+ *     (d < 1) and the adhesive (1 <= d < rc) ones appended, in list order, to
+ *     two packed lists (d^2, r_j - r_i, j), with the list lengths at every row
+ *     end; candidates beyond the cut-off (and the masked dividing pair) drop
+ *     out here;
+ *  B. law_rep / law_adh (vectorised, one clone per instruction set): the
+ *     force g(d) u of every packed pair, the log only for the repulsive ones
+ *     and the two exps only for the adhesive ones, written over r_j - r_i;
+ *  C. scatter (scalar): the repulsive pairs of the block, row by row in list
+ *     order, then the adhesive ones: summed per row into a register and added
+ *     to cell i at the row's end, subtracted from cell j as they come.
+ * The order of every sum is fixed by the positions (which branch a pair is
+ * in) and the array order alone, never by when the list was built (pairs
+ * beyond the cut-off never reach C), so a restored run goes on
+ * bit-identically. Lanes are independent IEEE operations (fma() only where
+ * written, one rounding on every instruction set; -ffp-contract=off), so
+ * every clone and both packings give the same bits. */
+
+typedef struct {
+    double *x, *y, *z; /* r_j - r_i (kcap each), then the force on i */
+    int *j;            /* kcap */
+    int *rb;           /* the list's length at each row end (ST_SER_BLOCK + 1) */
+} plist;
+
+/* Repulsion, l = 1 (dividing pairs are masked out): d2 in, x y z (r_j - r_i)
+ * in, the force on i out. Returns clamps; *zero counts d = 0 (direction e_z,
+ * from i to j > i). */
+KERNEL_CLONES
+static long law_rep(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P,
+                    long *zero_) {
+    const double kk = P->k, lfloor = P->lfloor;
+    long clamps = 0, zero = 0;
+    for (long k = 0; k < m; k++) {
+        double d2 = X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k];
+        int z0 = d2 == 0;
+        zero += z0;
+        double dd = sqrt(d2), inv = z0 ? 1.0 : 1.0 / dd;
+        double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
+        int cl = arg < lfloor;
+        clamps += cl;
+        arg = cl ? lfloor : arg;
+        double g = kk * fast_log(arg) * inv; /* g / d */
+        X[k] = z0 ? 0.0 : g * X[k];
+        Y[k] = z0 ? 0.0 : g * Y[k];
+        Z[k] = z0 ? g : g * Z[k];
+    }
+    *zero_ += zero;
+    return clamps;
+}
+
+/* Adhesion, l = 1, 1 <= d < rc: as law_rep. */
+KERNEL_CLONES
+static void law_adh(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
+    const double alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
+    const int paper = P->paper;
+    for (long k = 0; k < m; k++) {
+        double dd = sqrt(X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]), sep = dd - 1.0;
+        double b = paper ? sep : 2.0 * sep, bc = b + cc;
+        /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
+        double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
+        double g = -alpha * (bc * e1 - cc * e2) * (1.0 / dd); /* g / d */
+        X[k] = g * X[k];
+        Y[k] = g * Y[k];
+        Z[k] = g * Z[k];
+    }
+}
+
+/* A, scalar: rows i0 .. i1 - 1. Appends to both lists at every candidate and
+ * advances each by its flag (branch-free), so each list may be written one
+ * lane beyond its end. */
+static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict nbr,
+                        const int *restrict sib, int i0, int i1, const lawp *restrict P, plist *R, plist *A,
+                        double *restrict G, long K) {
+    const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
+    long nr = 0, na = 0;
+    R->rb[0] = A->rb[0] = 0;
+    for (int i = i0; i < i1; i++) {
+        const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
+        const int sj = sib[i] > i ? sib[i] : -1;
+        for (long k = start[i]; k < start[i + 1]; k++) {
+            const int j = nbr[k];
+            const double *pj = pos + 3 * j;
+            double dx = pj[0] - xi, dy = pj[1] - yi, dz = pj[2] - zi;
+            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+            double d2 = dx * dx + dy * dy + dz * dz;
+            int ok = j != sj, r = ok & (d2 < 1.0), a = ok & (d2 >= 1.0) & (d2 < rc2);
+            R->x[nr] = dx, R->y[nr] = dy, R->z[nr] = dz, R->j[nr] = j;
+            nr += r;
+            A->x[na] = dx, A->y[na] = dy, A->z[na] = dz, A->j[na] = j;
+            na += a;
+        }
+        R->rb[i - i0 + 1] = (int)nr;
+        A->rb[i - i0 + 1] = (int)na;
+    }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#include <immintrin.h>
+#define HAVE_PACK_AVX512 1
+#define AVX512 __attribute__((target("avx512f,avx512vl")))
+
+AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
+    _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
+    _mm512_storeu_pd(L->y + q, _mm512_maskz_compress_pd(mk, y));
+    _mm512_storeu_pd(L->z + q, _mm512_maskz_compress_pd(mk, z));
+    _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
+}
+
+/* A with AVX-512: r_j first copied (scalar loads: faster than gathers here)
+ * into G (3 columns of the block's candidates, list order), then 8
+ * candidates of a row at a time (the tail masked); the same operations as
+ * pack_scalar lane by lane, so the same lists. Writes up to 8 lanes beyond
+ * each list's end. */
+AVX512 static void pack_avx512(const double *restrict pos, const int *restrict start, const int *restrict nbr,
+                               const int *restrict sib, int i0, int i1, const lawp *restrict P, plist *R, plist *A,
+                               double *restrict G, long K) {
+    const __m512d w = _mm512_set1_pd(P->w), d = _mm512_set1_pd(P->d), hw = _mm512_set1_pd(P->hw),
+                  mhw = _mm512_set1_pd(-P->hw), hd = _mm512_set1_pd(P->hd), mhd = _mm512_set1_pd(-P->hd),
+                  rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
+    double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
+    const long k0 = start[i0], m = start[i1] - k0;
+    for (long k = 0; k < m; k++) {
+        const double *pj = pos + 3 * nbr[k0 + k];
+        GX[k] = pj[0];
+        GY[k] = pj[1];
+        GZ[k] = pj[2];
+    }
+    long nr = 0, na = 0;
+    R->rb[0] = A->rb[0] = 0;
+    for (int i = i0; i < i1; i++) {
+        const __m512d xi = _mm512_set1_pd(pos[3 * i]), yi = _mm512_set1_pd(pos[3 * i + 1]),
+                      zi = _mm512_set1_pd(pos[3 * i + 2]);
+        const __m256i sj = _mm256_set1_epi32(sib[i] > i ? sib[i] : -1);
+        for (long k = start[i] - k0, e = start[i + 1] - k0; k < e; k += 8) {
+            long left = e - k;
+            __mmask8 live = left >= 8 ? 0xff : (__mmask8)((1u << left) - 1);
+            __m256i j = _mm256_maskz_loadu_epi32(live, nbr + k0 + k);
+            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, GX + k), xi),
+                    dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, GY + k), yi),
+                    dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, GZ + k), zi);
+            __mmask8 gx = _mm512_cmp_pd_mask(dx, hw, _CMP_GT_OQ), lx = _mm512_cmp_pd_mask(dx, mhw, _CMP_LT_OQ);
+            dx = _mm512_mask_sub_pd(dx, gx, dx, w);
+            dx = _mm512_mask_add_pd(dx, lx, dx, w);
+            __mmask8 gy = _mm512_cmp_pd_mask(dy, hd, _CMP_GT_OQ), ly = _mm512_cmp_pd_mask(dy, mhd, _CMP_LT_OQ);
+            dy = _mm512_mask_sub_pd(dy, gy, dy, d);
+            dy = _mm512_mask_add_pd(dy, ly, dy, d);
+            __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+            __mmask8 ok = live & ~_mm256_cmpeq_epi32_mask(j, sj);
+            __mmask8 mr = ok & _mm512_cmp_pd_mask(d2, one, _CMP_LT_OQ);
+            __mmask8 ma = ok & _mm512_cmp_pd_mask(d2, one, _CMP_GE_OQ) & _mm512_cmp_pd_mask(d2, rc2, _CMP_LT_OQ);
+            put8(R, nr, mr, dx, dy, dz, j);
+            put8(A, na, ma, dx, dy, dz, j);
+            nr += __builtin_popcount(mr);
+            na += __builtin_popcount(ma);
+        }
+        R->rb[i - i0 + 1] = (int)nr;
+        A->rb[i - i0 + 1] = (int)na;
+    }
+}
+#endif
+
+typedef void (*pack_fn)(const double *, const int *, const int *, const int *, int, int, const lawp *, plist *, plist *,
+                        double *, long);
+
+static pack_fn pack_pick(void) {
+#ifdef HAVE_PACK_AVX512
+    if (!getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl"))
+        return pack_avx512;
+#endif
+    return pack_scalar;
+}
+
+/* C: one packed list of a block. */
+static void scatter_packed(const plist *L, int i0, int rows, double *restrict f) {
+    const double *restrict X = L->x, *restrict Y = L->y, *restrict Z = L->z;
+    const int *restrict J = L->j, *restrict rb = L->rb;
+    for (int r = 0; r < rows; r++) {
+        double ax = 0, ay = 0, az = 0;
+        for (long q = rb[r]; q < rb[r + 1]; q++) {
+            double fx = X[q], fy = Y[q], fz = Z[q];
+            double *fj = f + 3 * J[q];
+            ax += fx;
+            ay += fy;
+            az += fz;
+            fj[0] -= fx;
+            fj[1] -= fy;
+            fj[2] -= fz;
+        }
+        double *fi = f + 3 * (i0 + r);
+        fi[0] += ax;
+        fi[1] += ay;
+        fi[2] += az;
+    }
+}
+
+static plist plist_at(double *buf, long K, int *rb) {
+    plist L = {buf, buf + K, buf + 2 * K, (int *)(buf + 3 * K), rb};
+    return L;
+}
+
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
+    static pack_fn pack;
+    if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
     st_nlist *nl = &s->nl;
     const long K = nl->kcap;
-    double *restrict DX = nl->kbuf, *restrict DY = DX + K, *restrict DZ = DY + K;
+    int rbr[ST_SER_BLOCK + 1], rba[ST_SER_BLOCK + 1];
+    plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
     const int *restrict start = nl->start, *restrict nbr = nl->nbr;
     const int *restrict sib = s->sib;
     const int n = s->n;
     lawp P = {c->w, c->d, c->hw, c->hd, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
-    lawc C = {0, 0, 0};
-    int nsib = 0;
-    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
-        int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
-        const long k0 = start[i0], m = start[i1] - k0;
-        for (int i = i0; i < i1; i++) {
-            const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
-            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
-            const int *restrict row = nbr + k0;
-            for (long k = e0; k < e1; k++) {
-                const double *pj = pos + 3 * row[k];
-                DX[k] = pj[0] - xi;
-                DY[k] = pj[1] - yi;
-                DZ[k] = pj[2] - zi;
-            }
-            int sj = sib[i];
-            if (sj > i) { /* mask the dividing pair out of the law: d2 = inf */
-                nsib++;
-                for (long k = e0; k < e1; k++)
-                    if (row[k] == sj) DX[k] = DY[k] = DZ[k] = INFINITY;
-            }
-        }
-        law_block(m, DX, DY, DZ, &P, &C);
-        for (int i = i0; i < i1; i++) {
-            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
-            const int *restrict row = nbr + k0;
-            double fxi = 0, fyi = 0, fzi = 0;
-            for (long k = e0; k < e1; k++) {
-                double fx = DX[k], fy = DY[k], fz = DZ[k];
-                double *fj = f + 3 * row[k];
-                fxi += fx;
-                fyi += fy;
-                fzi += fz;
-                fj[0] -= fx;
-                fj[1] -= fy;
-                fj[2] -= fz;
-            }
-            f[3 * i] += fxi;
-            f[3 * i + 1] += fyi;
-            f[3 * i + 2] += fzi;
+    long npairs = 0, clamps = 0, zero = 0;
+    for (int i0 = 0; i0 < n; i0 += ST_SER_BLOCK) {
+        int i1 = i0 + ST_SER_BLOCK < n ? i0 + ST_SER_BLOCK : n;
+        pack(pos, start, nbr, sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K);
+        long nr = rbr[i1 - i0], na = rba[i1 - i0];
+        npairs += nr + na;
+        if (P.rep) {
+            clamps += law_rep(nr, R.x, R.y, R.z, &P, &zero);
+            scatter_packed(&R, i0, i1 - i0, f);
+        } else
+            for (long q = 0; q < nr; q++) zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
+        if (P.adh) {
+            law_adh(na, A.x, A.y, A.z, &P);
+            scatter_packed(&A, i0, i1 - i0, f);
         }
     }
-    /* Dividing pairs, with their rest length, after everything else. The
-     * masked entries counted as beyond the cut-off; pair() counts them. */
-    c->npairs = C.npairs;
-    c->clamps = C.clamps;
-    c->zero = C.zero;
-    if (nsib)
-        for (int i = 0; i < n; i++)
-            if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);
+    /* Dividing pairs, with their rest length, after everything else; pair()
+     * counts them. */
+    c->npairs = npairs;
+    c->clamps = clamps;
+    c->zero = zero;
+    for (int i = 0; i < n; i++)
+        if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);
 }
 
 /* ----- parallel: the threaded kernel (parallel.threads > 1) -------------------
@@ -457,7 +644,7 @@ static void par_pass1(void *ctx, int ch, int self) {
     const st_sim *s = J->s;
     const st_nlist *nl = &s->nl;
     const long K = nl->kcap;
-    double *restrict DX = nl->wbuf + (size_t)self * ST_NL_KCOLS * K, *restrict DY = DX + K, *restrict DZ = DY + K;
+    double *restrict DX = nl->wbuf + (size_t)self * ST_PAR_KCOLS * K, *restrict DY = DX + K, *restrict DZ = DY + K;
     const int *restrict start = nl->start, *restrict nbr = nl->nbr, *restrict sib = s->sib;
     const double *restrict pos = J->pos;
     const int r0 = ch * J->rows, r1 = r0 + J->rows < J->n ? r0 + J->rows : J->n;
@@ -554,7 +741,7 @@ static int par_prepare(st_nlist *nl, int n, int rows, int nch, int threads) {
         nl->fe = q;
         nl->fecap = cap;
     }
-    need = (long)threads * ST_NL_KCOLS * nl->kcap;
+    need = (long)threads * ST_PAR_KCOLS * nl->kcap;
     if (need > nl->wcap) {
         double *q = realloc(nl->wbuf, sizeof(double) * (size_t)need);
         if (!q) return -1;

@@ -67,7 +67,11 @@ size_t st_nlist_memory(const st_nlist *nl) {
            (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
 }
 
-/* Valid for these positions? O(n), no allocation. */
+/* Valid for these positions? O(n), no allocation. A pair (i, j) missing
+ * from the list was at least rc + h_i + h_j apart at the build and is now
+ * closer by at most m_i + m_j (m: movement since the build); so the list
+ * holds every pair within rc while the two largest excesses m_k - h_k sum
+ * below 0 (not merely while every cell is within its own allowance). */
 int st_nlist_valid(const st_sim *s, const double *pos) {
     const st_nlist *nl = &s->nl;
     if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
@@ -75,16 +79,21 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
     const double *ref = nl->ref, *h = nl->h;
     const long long *rid = nl->ref_id, *id = s->id;
     int n = s->n, bad = 0;
+    double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses */
     for (int i = 0; i < n; i++) {
         double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
         dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
         dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-        double d2 = dx * dx + dy * dy + dz * dz;
-        /* !(d2 < h^2) also catches NaN positions: they force a rebuild, whose
-         * binning clamps them, and the guard rejects the step anyway. */
-        bad |= !(d2 < h[i] * h[i]) | (id[i] != rid[i]);
+        double e = sqrt(dx * dx + dy * dy + dz * dz) - h[i];
+        /* e != e: a NaN position forces a rebuild, whose binning clamps it,
+         * and the guard rejects the step anyway. */
+        bad |= (e != e) | (id[i] != rid[i]);
+        if (e > e2) {
+            e2 = e > e1 ? e1 : e;
+            e1 = e > e1 ? e : e1;
+        }
     }
-    return !bad;
+    return !bad && e1 + e2 < 0;
 }
 
 /* Distinct bins within `reach` bins of (bx, by, bz), the own bin included
@@ -218,6 +227,73 @@ int st_nlist_reserve(st_nlist *nl, int n) {
     return 0;
 }
 
+/* The cells bc[lo .. e1) (bin order; positions bx, by, bz) within rl of
+ * (xi, yi, zi), appended to out in that order; returns how many. geo: w, d,
+ * w/2, d/2, rl^2. May write 8 entries beyond the count (the caller keeps room). */
+typedef long (*scan_fn)(const double *, const double *, const double *, const int *, int, int, double, double, double,
+                        const double *, int *);
+
+static long scan_scalar(const double *restrict bx, const double *restrict by, const double *restrict bz,
+                        const int *restrict bc, int lo, int e1, double xi, double yi, double zi,
+                        const double *restrict geo, int *restrict out) {
+    const double w = geo[0], d = geo[1], hw = geo[2], hd = geo[3], rl2 = geo[4];
+    long len = 0;
+    for (int jj = lo; jj < e1; jj++) {
+        double dx = bx[jj] - xi, dy = by[jj] - yi, dz = bz[jj] - zi;
+        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+        out[len] = bc[jj]; /* branch-free append */
+        len += dx * dx + dy * dy + dz * dz < rl2;
+    }
+    return len;
+}
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#include <immintrin.h>
+#define HAVE_SCAN_AVX512 1
+/* scan_scalar 8 cells at a time (the same operations lane by lane, so the
+ * same rows). */
+__attribute__((target("avx512f,avx512vl"))) static long scan_avx512(const double *restrict bx, const double *restrict by,
+                                                                   const double *restrict bz, const int *restrict bc,
+                                                                   int lo, int e1, double xi, double yi, double zi,
+                                                                   const double *restrict geo, int *restrict out) {
+    const __m512d w = _mm512_set1_pd(geo[0]), d = _mm512_set1_pd(geo[1]), hw = _mm512_set1_pd(geo[2]),
+                  mhw = _mm512_set1_pd(-geo[2]), hd = _mm512_set1_pd(geo[3]), mhd = _mm512_set1_pd(-geo[3]),
+                  rl2 = _mm512_set1_pd(geo[4]), vx = _mm512_set1_pd(xi), vy = _mm512_set1_pd(yi),
+                  vz = _mm512_set1_pd(zi);
+    long len = 0;
+    for (int jj = lo; jj < e1; jj += 8) {
+        int left = e1 - jj;
+        __mmask8 live = left >= 8 ? 0xff : (__mmask8)((1u << left) - 1);
+        __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, bx + jj), vx),
+                dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, by + jj), vy),
+                dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, bz + jj), vz);
+        __mmask8 gx = _mm512_cmp_pd_mask(dx, hw, _CMP_GT_OQ), lx = _mm512_cmp_pd_mask(dx, mhw, _CMP_LT_OQ);
+        dx = _mm512_mask_sub_pd(dx, gx, dx, w);
+        dx = _mm512_mask_add_pd(dx, lx, dx, w);
+        __mmask8 gy = _mm512_cmp_pd_mask(dy, hd, _CMP_GT_OQ), ly = _mm512_cmp_pd_mask(dy, mhd, _CMP_LT_OQ);
+        dy = _mm512_mask_sub_pd(dy, gy, dy, d);
+        dy = _mm512_mask_add_pd(dy, ly, dy, d);
+        __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+        __mmask8 in = live & _mm512_cmp_pd_mask(d2, rl2, _CMP_LT_OQ);
+        __m256i j = _mm256_maskz_loadu_epi32(live, bc + jj);
+        _mm256_storeu_si256((__m256i *)(out + len), _mm256_maskz_compress_epi32(in, j));
+        len += __builtin_popcount(in);
+    }
+    return len;
+}
+#endif
+
+static scan_fn scan_pick(void) {
+#ifdef HAVE_SCAN_AVX512
+    if (!getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl"))
+        return scan_avx512;
+#endif
+    return scan_scalar;
+}
+
+static scan_fn scan;
+
 /* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
  * invalid and the caller falls back to the plain cell list). Allocates only
  * when the population or the number of pairs outgrows the arrays. Fastest
@@ -225,7 +301,7 @@ int st_nlist_reserve(st_nlist *nl, int n) {
 int st_nlist_build(st_sim *s, const double *pos, double skin) {
     st_nlist *nl = &s->nl;
     const st_params *p = s->P;
-    int n = s->n;
+    int n = s->n, old_n = nl->n;
     nl->n = -1;
     double rc = s->rc, rl = rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
@@ -233,10 +309,30 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     const int nbx = nl->nbx, nby = nl->nby;
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
     double *h = nl->h;
-    for (int i = 0; i < n; i++) h[i] = s->sib[i] >= 0 ? hfast : 0.5 * skin;
+    /* Allowances: hfast for the cells of a dividing pair and for cells that
+     * used more than half of their allowance since the last build (they are
+     * moving fast: an extrusion, a release), skin/2 for the others. */
+    for (int i = 0; i < n; i++) {
+        int fast = s->sib[i] >= 0;
+        if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
+            double dx = pos[3 * i] - nl->ref[3 * i], dy = pos[3 * i + 1] - nl->ref[3 * i + 1],
+                   dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.5 * h[i];
+            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+            fast = dx * dx + dy * dy + dz * dz > q * q;
+        }
+        h[i] = fast ? hfast : 0.5 * skin;
+    }
     /* Positions in bin order: the inner loops read them contiguously. */
-    double *bp = nl->bpos;
-    for (int jj = 0; jj < n; jj++) memcpy(bp + 3 * jj, pos + 3 * bc[jj], 3 * sizeof(double));
+    double *bpx = nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap;
+    for (int jj = 0; jj < n; jj++) {
+        const double *q = pos + 3 * bc[jj];
+        bpx[jj] = q[0];
+        bpy[jj] = q[1];
+        bpz[jj] = q[2];
+    }
+    const double geo[5] = {w, d, hw, hd, rl2};
+    if (!scan) scan = scan_pick(); /* the same function every time: a benign race */
 
     /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast
      * <= 2 rl), bucketed by their lower index. */
@@ -251,7 +347,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             for (int jj = bs[around_b[k]]; jj < bs[around_b[k] + 1]; jj++) {
                 int j = bc[jj];
                 if (j == f) continue;
-                double dx = bp[3 * jj] - xf, dy = bp[3 * jj + 1] - yf, dz = bp[3 * jj + 2] - zf;
+                double dx = bpx[jj] - xf, dy = bpy[jj] - yf, dz = bpz[jj] - zf;
                 dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
                 dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
                 double r = rc + h[f] + h[j], d2 = dx * dx + dy * dy + dz * dz;
@@ -295,21 +391,13 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 if (bc[mid] <= i) lo = mid + 1;
                 else hi = mid;
             }
-            if (len + (e1 - lo) > nl->ecap) {
+            if (len + (e1 - lo) + 8 > nl->ecap) { /* + 8: scan may write 8 beyond */
                 long cap = nl->ecap ? nl->ecap + nl->ecap / 2 : 4096; /* 1.5x: the list is most of the memory */
-                while (cap < len + (e1 - lo)) cap += cap / 2;
+                while (cap < len + (e1 - lo) + 8) cap += cap / 2;
                 if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
                 nl->ecap = cap;
             }
-            int *row = nl->nbr;
-            for (int jj = lo; jj < e1; jj++) {
-                int j = bc[jj];
-                double dx = bp[3 * jj] - xi, dy = bp[3 * jj + 1] - yi, dz = bp[3 * jj + 2] - zi;
-                dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-                dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-                row[len] = j; /* branch-free append */
-                len += dx * dx + dy * dy + dz * dz < rl2;
-            }
+            len += scan(bpx, bpy, bpz, bc, lo, e1, xi, yi, zi, geo, nl->nbr + len);
         }
         int ne = xs[i + 1] - xs[i];
         if (len + ne > nl->ecap) {
