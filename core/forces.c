@@ -550,6 +550,13 @@ static pack_fn pack_pick(void) {
     return pack_scalar;
 }
 
+static pack_fn pack;
+
+void st_kernel_use_scalar(int on) {
+    pack = on ? pack_scalar : pack_pick();
+    st_nlist_use_scalar(on);
+}
+
 /* C: one packed list of a block. */
 static void scatter_packed(const plist *L, int i0, int rows, double *restrict f) {
     const double *restrict X = L->x, *restrict Y = L->y, *restrict Z = L->z;
@@ -579,7 +586,6 @@ static plist plist_at(double *buf, long K, int *rb) {
 }
 
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
-    static pack_fn pack;
     if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
     st_nlist *nl = &s->nl;
     const long K = nl->kcap;

@@ -281,6 +281,11 @@ void st_cells_remove(st_sim *s, int i);
 double st_cycle_length(const st_params *p, double g1);
 
 /* neighbours.c */
+/* Tests: the scalar packing and list scan instead of the AVX-512 ones (on =
+ * 1), or the best for this CPU (on = 0; also what STRATUM_NO_AVX512 unset
+ * gives). Both give the same bits. Not thread-safe: call before stepping. */
+void st_kernel_use_scalar(int on);
+void st_nlist_use_scalar(int on);
 int st_nlist_build(st_sim *s, const double *pos, double skin);
 int st_nlist_valid(const st_sim *s, const double *pos);
 int st_nlist_update(st_sim *s, const double *pos);

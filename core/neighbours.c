@@ -294,6 +294,8 @@ static scan_fn scan_pick(void) {
 
 static scan_fn scan;
 
+void st_nlist_use_scalar(int on) { scan = on ? scan_scalar : scan_pick(); }
+
 /* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
  * invalid and the caller falls back to the plain cell list). Allocates only
  * when the population or the number of pairs outgrows the arrays. Fastest

@@ -171,6 +171,26 @@ static void check_equivalence(st_sim *s, const char *what) {
     s->nl.skin_set = 0;
     CHECK(same, "%s: forces bit-identical for skins 0.01, 0.1, 0.7, 1.5 CD", what);
 
+    /* 3b. The scalar packing and list scan (what runs without AVX-512) give
+     * the same bits, and build the same list, as the ones this CPU picks. */
+    st_kernel_use_scalar(1);
+    force_rebuild(s);
+    opt_pairs(s, pos, G);
+    long len_s = s->nl.len;
+    int *rows_s = malloc(sizeof(int) * (size_t)(len_s + 1)), *start_s = malloc(sizeof(int) * (size_t)(n + 1));
+    memcpy(rows_s, s->nl.nbr, sizeof(int) * (size_t)len_s);
+    memcpy(start_s, s->nl.start, sizeof(int) * (size_t)(n + 1));
+    st_kernel_use_scalar(0);
+    force_rebuild(s);
+    opt_pairs(s, pos, R); /* R is recomputed below */
+    CHECK(same_bits(G, R, 3 * n) && same_bits(F, R, 3 * n), "%s: scalar and vector packing: the same forces, bit for bit", what);
+    CHECK(s->nl.len == len_s && !memcmp(rows_s, s->nl.nbr, sizeof(int) * (size_t)len_s) &&
+              !memcmp(start_s, s->nl.start, sizeof(int) * (size_t)(n + 1)),
+          "%s: scalar and vector list scan: the same list (%ld entries)", what, len_s);
+    free(rows_s);
+    free(start_s);
+    ref_pairs(s, pos, R, M);
+
     /* 4. A list built at other (trial) positions, still valid or not. */
     double *trial = malloc(sizeof(double) * 3 * (size_t)n);
     unsigned long long st = 99;
