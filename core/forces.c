@@ -375,7 +375,7 @@ static void law_block(long m, double *restrict DX, double *restrict DY, double *
 /* ----- the serial kernel: lanes packed by the branch of the law -------------
  *
  * parallel.threads = 1. Per block of ST_SER_BLOCK rows:
- *  A. pack (one pass; AVX-512 gathers and compress where the CPU has them,
+ *  A. pack (one pass; AVX-512 compress where the CPU has it,
  *     else a branch-free scalar loop building the same lists): for every
  *     candidate j of row i, r_j - r_i (minimum image) and d^2; the repulsive
  *     (d < 1) and the adhesive (1 <= d < rc) ones appended, in list order, to
@@ -618,6 +618,48 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     c->zero = zero;
     for (int i = 0; i < n; i++)
         if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);
+}
+
+/* The pairs closer than 1 CD, for the implicit integrators' Jacobians
+ * (integrator_ros2.c): through the serial kernel's packing, block by block,
+ * i ascending and j in list order, the dividing pair of a row (if closer
+ * than 1 CD) after the row's others; dx = r_j - r_i (minimum image) and d2
+ * exactly as st_rhs computes them. Needs the Verlet list valid at pos
+ * (st_rhs has just run there): returns -1 if it is not, else the count. */
+long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
+    if (!st_nlist_valid(s, pos)) return -1;
+    if (!pack) pack = pack_pick();
+    st_nlist *nl = &s->nl;
+    const long K = nl->kcap;
+    int rbr[ST_SER_BLOCK + 1], rba[ST_SER_BLOCK + 1];
+    plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
+    pctx c;
+    ctx_init(s, &c);
+    lawp P = {c.w, c.d, c.hw, c.hd, 1.0, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper};
+    long count = 0;
+    for (int i0 = 0; i0 < s->n; i0 += ST_SER_BLOCK) {
+        int i1 = i0 + ST_SER_BLOCK < s->n ? i0 + ST_SER_BLOCK : s->n;
+        pack(pos, nl->start, nl->nbr, s->sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K); /* rc2 = 1: A stays empty */
+        for (int i = i0; i < i1; i++) {
+            for (long q = R.rb[i - i0]; q < R.rb[i - i0 + 1]; q++) {
+                double dx[3] = {R.x[q], R.y[q], R.z[q]};
+                fn(ctx, i, R.j[q], dx, dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]);
+                count++;
+            }
+            int j = s->sib[i];
+            if (j > i) {
+                double dx[3] = {pos[3 * j] - pos[3 * i], pos[3 * j + 1] - pos[3 * i + 1], pos[3 * j + 2] - pos[3 * i + 2]};
+                dx[0] = dx[0] > c.hw ? dx[0] - c.w : (dx[0] < -c.hw ? dx[0] + c.w : dx[0]);
+                dx[1] = dx[1] > c.hd ? dx[1] - c.d : (dx[1] < -c.hd ? dx[1] + c.d : dx[1]);
+                double d2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+                if (d2 < 1.0) {
+                    fn(ctx, i, j, dx, d2);
+                    count++;
+                }
+            }
+        }
+    }
+    return count;
 }
 
 /* ----- parallel: the threaded kernel (parallel.threads > 1) -------------------

@@ -187,6 +187,18 @@ static int add_pair(st_sim *s, ws_t *w, int i, int j, const double dx[3], double
 }
 
 /* The minimum image of r_j - r_i; returns its squared length. */
+/* st_close_pairs' visitor: the stiff pairs from the kernel's packing. */
+typedef struct {
+    st_sim *s;
+    ws_t *w;
+    int fail;
+} close_t;
+
+static void close_pair(void *ctx, int i, int j, const double dx[3], double d2) {
+    close_t *c = ctx;
+    if (!c->fail && add_pair(c->s, c->w, i, j, dx, d2)) c->fail = 1;
+}
+
 static inline double sep(const double *pos, int i, int j, double W, double D, double dx[3]) {
     const double *ri = pos + 3 * i, *rj = pos + 3 * j;
     dx[0] = rj[0] - ri[0];
@@ -268,16 +280,10 @@ static int assemble(st_sim *s, ws_t *w, const double *pos) {
         for (int k = 0; k < 6 * n; k++) w->db[k] = w->mb[k];
     }
     if (!p->has_repulsion) return 0;
-    if (st_nlist_valid(s, pos)) {
-        const st_nlist *nl = &s->nl;
-        double W = p->width, D = p->depth, dx[3];
-        for (int i = 0; i < n; i++)
-            for (int k = nl->start[i]; k < nl->start[i + 1]; k++) {
-                int j = nl->nbr[k];
-                double d2 = sep(pos, i, j, W, D, dx);
-                if (d2 < 1.0 && add_pair(s, w, i, j, dx, d2)) return -1; /* l <= 1 for every pair */
-            }
-    } else {
+    close_t cl = {s, w, 0};
+    long nc = st_close_pairs(s, pos, close_pair, &cl);
+    if (cl.fail) return -1;
+    if (nc < 0) { /* no valid list: the cell list, sorted by (i, j) */
         collect_t c = {w, 0, 0, NULL, 0};
         if (st_pairs_foreach(s, pos, collect, &c) < 0 || c.fail) {
             free(c.key);

@@ -319,6 +319,9 @@ double st_pair_rest_length(const st_sim *s, int i, int j);
  * st_rhs (a call per pair); for Jacobians, diagnostics and tests. */
 typedef void (*st_pair_fn)(void *ctx, int i, int j, const double dx[3], double d2);
 long st_pairs_foreach(st_sim *s, const double *pos, st_pair_fn fn, void *ctx);
+/* The pairs closer than 1 CD through the force kernel's packing (fast; see
+ * forces.c), in a fixed order; -1 when the Verlet list is not valid at pos. */
+long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx);
 
 /* ===== parallel: threads.c ============================================== */
 /* A persistent pool of worker threads. st_pool_run runs fn(ctx, c, t) for every
