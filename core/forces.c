@@ -299,24 +299,7 @@ static inline double fast_log(double x) {
     return dk * LN2_HI - ((hfsq - fma(sd, hfsq + R, dk * LN2_LO)) - f);
 }
 
-/* ----- the threaded kernel's law over the Verlet list ------------------------
- *
- * parallel.threads > 1 (the serial kernel is below). Rows are taken in
- * blocks of ST_NL_BLOCK cells. For a block:
- *  A. gather (scalar): r_j - r_i of every candidate, in list order;
- *  B. law (vectorised, one clone per instruction set, chosen at load time):
- *     minimum image, d, and repulsion and adhesion both evaluated and selected
- *     by the sign of s; candidates beyond the cut-off get exactly zero;
- *  C. scatter (scalar): row i's forces are summed in order into a register
- *     and added to cell i; each is subtracted from cell j as it comes.
- * Dividing pairs (rest length below 1) are masked out of B and added after
- * all blocks by the plain pair() code. Everything is a function of the
- * positions and the array order only (adding an exact zero never changes a
- * sum that starts at +0), so the forces do not depend on when the list was
- * built. The lanes of B are independent IEEE operations (no FMA contraction:
- * -ffp-contract=off), so every clone gives the same bits. This evaluates the
- * log and both exps for every candidate; the serial kernel packs the lanes
- * by branch first, which is why it is ~20% faster per thread. */
+/* ----- the pair kernel over the Verlet list: its parameters -------------- */
 
 typedef struct {
     double w, d, hw, hd, rc2, k, lfloor, alpha, gamma, c, ec;
@@ -331,50 +314,10 @@ typedef struct { long npairs, clamps, zero; } lawc;
 #define KERNEL_CLONES
 #endif
 
-KERNEL_CLONES
-static void law_block(long m, double *restrict DX, double *restrict DY, double *restrict DZ,
-                      const lawp *restrict P, lawc *restrict out) {
-    const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
-    const double kk = P->k, lfloor = P->lfloor, alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
-    const int rep = P->rep, adh = P->adh, paper = P->paper;
-    long npairs = 0, clamps = 0, zero = 0;
-    for (long k = 0; k < m; k++) {
-        double dx = DX[k], dy = DY[k], dz = DZ[k];
-        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-        double d2 = dx * dx + dy * dy + dz * dz;
-        npairs += !(d2 >= rc2);
-        int in = d2 < rc2, z0 = d2 == 0;
-        zero += z0;
-        double dd = sqrt(d2);
-        double inv = z0 ? 1.0 : 1.0 / dd;
-        double sep = dd - 1.0; /* l = 1 here; dividing pairs are masked out */
-        double arg = 1.0 + sep; /* l_f = 1 */
-        int cl = arg < lfloor;
-        arg = cl ? lfloor : arg;
-        double gr = kk * fast_log(arg);
-        double b = paper ? sep : 2.0 * sep, bc = b + cc;
-        /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
-        double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
-        double ga = -alpha * (bc * e1 - cc * e2);
-        int isrep = sep < 0, isadh = !isrep && sep <= 1.0;
-        clamps += in & isrep & cl & rep;
-        double g = isrep ? (rep ? gr : 0.0) : (isadh && adh ? ga : 0.0);
-        /* The force on i: g u. Outside the cut-off (or NaN) it is an exact
-         * 0; complete overlap gets u = +e_z (from i to j > i). */
-        double ux = z0 ? 0.0 : dx * inv, uy = z0 ? 0.0 : dy * inv, uz = z0 ? 1.0 : dz * inv;
-        DX[k] = in ? g * ux : 0.0;
-        DY[k] = in ? g * uy : 0.0;
-        DZ[k] = in ? g * uz : 0.0;
-    }
-    out->npairs += npairs;
-    out->clamps += clamps;
-    out->zero += zero;
-}
-
-/* ----- the serial kernel: lanes packed by the branch of the law -------------
+/* ----- the kernel: lanes packed by the branch of the law -------------------
  *
- * parallel.threads = 1. Per block of ST_SER_BLOCK rows:
+ * Per block of ST_SER_BLOCK rows (parallel.threads = 1: all rows in order;
+ * > 1: the blocks of each chunk, into the chunk's partials):
  *  A. pack (one pass; AVX-512 compress where the CPU has it,
  *     else a branch-free scalar loop building the same lists): for every
  *     candidate j of row i, r_j - r_i (minimum image) and d^2; the repulsive
@@ -557,15 +500,16 @@ void st_kernel_use_scalar(int on) {
     st_nlist_use_scalar(on);
 }
 
-/* C: one packed list of a block. */
-static void scatter_packed(const plist *L, int i0, int rows, double *restrict f) {
+/* C: one packed list of a block, into f (cell c at f + 3 (c - off): the
+ * threaded kernel's partials start at their chunk's first row). */
+static void scatter_packed(const plist *L, int i0, int rows, double *restrict f, int off) {
     const double *restrict X = L->x, *restrict Y = L->y, *restrict Z = L->z;
     const int *restrict J = L->j, *restrict rb = L->rb;
     for (int r = 0; r < rows; r++) {
         double ax = 0, ay = 0, az = 0;
         for (long q = rb[r]; q < rb[r + 1]; q++) {
             double fx = X[q], fy = Y[q], fz = Z[q];
-            double *fj = f + 3 * J[q];
+            double *fj = f + 3 * (J[q] - off);
             ax += fx;
             ay += fy;
             az += fz;
@@ -573,7 +517,7 @@ static void scatter_packed(const plist *L, int i0, int rows, double *restrict f)
             fj[1] -= fy;
             fj[2] -= fz;
         }
-        double *fi = f + 3 * (i0 + r);
+        double *fi = f + 3 * (i0 + r - off);
         fi[0] += ax;
         fi[1] += ay;
         fi[2] += az;
@@ -603,12 +547,12 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
         npairs += nr + na;
         if (P.rep) {
             clamps += law_rep(nr, R.x, R.y, R.z, &P, &zero);
-            scatter_packed(&R, i0, i1 - i0, f);
+            scatter_packed(&R, i0, i1 - i0, f, 0);
         } else
             for (long q = 0; q < nr; q++) zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
         if (P.adh) {
             law_adh(na, A.x, A.y, A.z, &P);
-            scatter_packed(&A, i0, i1 - i0, f);
+            scatter_packed(&A, i0, i1 - i0, f, 0);
         }
     }
     /* Dividing pairs, with their rest length, after everything else; pair()
@@ -692,7 +636,7 @@ static void par_pass1(void *ctx, int ch, int self) {
     const st_sim *s = J->s;
     const st_nlist *nl = &s->nl;
     const long K = nl->kcap;
-    double *restrict DX = nl->wbuf + (size_t)self * ST_PAR_KCOLS * K, *restrict DY = DX + K, *restrict DZ = DY + K;
+    double *restrict W = nl->wbuf + (size_t)self * ST_NL_KCOLS * K; /* this thread's kernel scratch */
     const int *restrict start = nl->start, *restrict nbr = nl->nbr, *restrict sib = s->sib;
     const double *restrict pos = J->pos;
     const int r0 = ch * J->rows, r1 = r0 + J->rows < J->n ? r0 + J->rows : J->n;
@@ -700,44 +644,23 @@ static void par_pass1(void *ctx, int ch, int self) {
     memset(P, 0, sizeof(double) * 3 * (size_t)(nl->poff[ch + 1] - nl->poff[ch]));
     int nsib = 0;
     lawc C = {0, 0, 0};
-    for (int i0 = r0; i0 < r1; i0 += ST_NL_BLOCK) {
-        int i1 = i0 + ST_NL_BLOCK < r1 ? i0 + ST_NL_BLOCK : r1;
-        const long k0 = start[i0], m = start[i1] - k0;
-        const int *restrict row = nbr + k0;
-        for (int i = i0; i < i1; i++) {
-            const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
-            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
-            for (long k = e0; k < e1; k++) {
-                const double *pj = pos + 3 * row[k];
-                DX[k] = pj[0] - xi;
-                DY[k] = pj[1] - yi;
-                DZ[k] = pj[2] - zi;
-            }
-            int sj = sib[i];
-            if (sj > i) { /* the dividing pair: added by pair() afterwards */
-                nsib++;
-                for (long k = e0; k < e1; k++)
-                    if (row[k] == sj) DX[k] = DY[k] = DZ[k] = INFINITY;
-            }
-        }
-        law_block(m, DX, DY, DZ, &J->P, &C);
-        for (int i = i0; i < i1; i++) {
-            const long e0 = start[i] - k0, e1 = start[i + 1] - k0;
-            double fxi = 0, fyi = 0, fzi = 0;
-            for (long k = e0; k < e1; k++) {
-                double fx = DX[k], fy = DY[k], fz = DZ[k];
-                double *fj = P + 3 * (row[k] - r0);
-                fxi += fx;
-                fyi += fy;
-                fzi += fz;
-                fj[0] -= fx;
-                fj[1] -= fy;
-                fj[2] -= fz;
-            }
-            double *fi = P + 3 * (i - r0);
-            fi[0] += fxi;
-            fi[1] += fyi;
-            fi[2] += fzi;
+    if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
+    int rbr[ST_SER_BLOCK + 1], rba[ST_SER_BLOCK + 1];
+    plist R = plist_at(W, K, rbr), A = plist_at(W + 4 * K, K, rba);
+    for (int i = r0; i < r1; i++) nsib += sib[i] > i; /* added by pair() afterwards */
+    for (int i0 = r0; i0 < r1; i0 += ST_SER_BLOCK) { /* the serial kernel's blocks, into the partials */
+        int i1 = i0 + ST_SER_BLOCK < r1 ? i0 + ST_SER_BLOCK : r1;
+        pack(pos, start, nbr, sib, i0, i1, &J->P, &R, &A, W + 8 * K, K);
+        long nr = rbr[i1 - i0], na = rba[i1 - i0];
+        C.npairs += nr + na;
+        if (J->P.rep) {
+            C.clamps += law_rep(nr, R.x, R.y, R.z, &J->P, &C.zero);
+            scatter_packed(&R, i0, i1 - i0, P, r0);
+        } else
+            for (long q = 0; q < nr; q++) C.zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
+        if (J->P.adh) {
+            law_adh(na, A.x, A.y, A.z, &J->P);
+            scatter_packed(&A, i0, i1 - i0, P, r0);
         }
     }
     J->C[ch] = C;
@@ -789,7 +712,7 @@ static int par_prepare(st_nlist *nl, int n, int rows, int nch, int threads) {
         nl->fe = q;
         nl->fecap = cap;
     }
-    need = (long)threads * ST_PAR_KCOLS * nl->kcap;
+    need = (long)threads * ST_NL_KCOLS * nl->kcap;
     if (need > nl->wcap) {
         double *q = realloc(nl->wbuf, sizeof(double) * (size_t)need);
         if (!q) return -1;

@@ -120,9 +120,8 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
-#define ST_NL_KCOLS 11     /* doubles per candidate slot in the serial kernel scratch (forces.c: two packed lists of
-                              r_j - r_i and j, 4 columns each; r_j, 3 columns) */
-#define ST_PAR_KCOLS 3     /* the same for each thread of the threaded kernel (r_j - r_i, then F_ij) */
+#define ST_NL_KCOLS 11     /* doubles per candidate slot in the kernel scratch (forces.c: two packed lists of
+                              r_j - r_i and j, 4 columns each; r_j, 3 columns); one per thread when threaded */
 #define ST_SER_BLOCK 16    /* rows per block of the serial force kernel */
 #ifndef ST_NL_SKIN
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
@@ -165,7 +164,7 @@ typedef struct st_nlist {
     long poff[ST_PAR_CHUNKS + 1]; /* chunk c's partial forces: fe[3 poff[c] .. 3 poff[c+1]) */
     double *fe;              /* fecap doubles: the chunks' partial forces */
     long fecap;
-    double *wbuf;            /* per-thread law scratch: ST_PAR_KCOLS x kcap doubles per thread */
+    double *wbuf;            /* per-thread kernel scratch: ST_NL_KCOLS x kcap doubles per thread */
     long wcap;               /* doubles in wbuf */
     int par_force;           /* tests: the threaded kernel (on the caller alone) even with threads = 1 */
 } st_nlist;
