@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "internal.h"
+#include "simd.h"
 
 #define ALWAYS_INLINE static inline __attribute__((always_inline))
 
@@ -417,10 +418,8 @@ static void pack_scalar(const double *restrict pos, const int *restrict start, c
     }
 }
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
-#include <immintrin.h>
-#define HAVE_PACK_AVX512 1
-#define AVX512 __attribute__((target("avx512f,avx512vl")))
+#if ST_HAVE_AVX512
+#define AVX512 ST_AVX512
 
 AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
     _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
@@ -437,9 +436,8 @@ AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d
 AVX512 static void pack_avx512(const double *restrict pos, const int *restrict start, const int *restrict nbr,
                                const int *restrict sib, int i0, int i1, const lawp *restrict P, plist *R, plist *A,
                                double *restrict G, long K) {
-    const __m512d w = _mm512_set1_pd(P->w), d = _mm512_set1_pd(P->d), hw = _mm512_set1_pd(P->hw),
-                  mhw = _mm512_set1_pd(-P->hw), hd = _mm512_set1_pd(P->hd), mhd = _mm512_set1_pd(-P->hd),
-                  rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
+    const st_box8 box = st_box8_set(P->w, P->d);
+    const __m512d rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
     double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
     const long k0 = start[i0], m = start[i1] - k0;
     for (long k = 0; k < m; k++) {
@@ -455,19 +453,9 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
                       zi = _mm512_set1_pd(pos[3 * i + 2]);
         const __m256i sj = _mm256_set1_epi32(sib[i] > i ? sib[i] : -1);
         for (long k = start[i] - k0, e = start[i + 1] - k0; k < e; k += 8) {
-            long left = e - k;
-            __mmask8 live = left >= 8 ? 0xff : (__mmask8)((1u << left) - 1);
+            __mmask8 live = st_live8(e - k);
             __m256i j = _mm256_maskz_loadu_epi32(live, nbr + k0 + k);
-            __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, GX + k), xi),
-                    dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, GY + k), yi),
-                    dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, GZ + k), zi);
-            __mmask8 gx = _mm512_cmp_pd_mask(dx, hw, _CMP_GT_OQ), lx = _mm512_cmp_pd_mask(dx, mhw, _CMP_LT_OQ);
-            dx = _mm512_mask_sub_pd(dx, gx, dx, w);
-            dx = _mm512_mask_add_pd(dx, lx, dx, w);
-            __mmask8 gy = _mm512_cmp_pd_mask(dy, hd, _CMP_GT_OQ), ly = _mm512_cmp_pd_mask(dy, mhd, _CMP_LT_OQ);
-            dy = _mm512_mask_sub_pd(dy, gy, dy, d);
-            dy = _mm512_mask_add_pd(dy, ly, dy, d);
-            __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+            __m512d dx, dy, dz, d2 = st_sep8(live, GX + k, GY + k, GZ + k, xi, yi, zi, &box, &dx, &dy, &dz);
             __mmask8 ok = live & ~_mm256_cmpeq_epi32_mask(j, sj);
             __mmask8 mr = ok & _mm512_cmp_pd_mask(d2, one, _CMP_LT_OQ);
             __mmask8 ma = ok & _mm512_cmp_pd_mask(d2, one, _CMP_GE_OQ) & _mm512_cmp_pd_mask(d2, rc2, _CMP_LT_OQ);
@@ -486,9 +474,8 @@ typedef void (*pack_fn)(const double *, const int *, const int *, const int *, i
                         double *, long);
 
 static pack_fn pack_pick(void) {
-#ifdef HAVE_PACK_AVX512
-    if (!getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl"))
-        return pack_avx512;
+#if ST_HAVE_AVX512
+    if (st_avx512_usable()) return pack_avx512;
 #endif
     return pack_scalar;
 }

@@ -25,6 +25,7 @@
 #include <string.h>
 
 #include "internal.h"
+#include "simd.h"
 
 static int grow_(void **p, size_t elem, long cap) {
     void *q = realloc(*p, elem * (size_t)cap);
@@ -248,33 +249,19 @@ static long scan_scalar(const double *restrict bx, const double *restrict by, co
     return len;
 }
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
-#include <immintrin.h>
-#define HAVE_SCAN_AVX512 1
+#if ST_HAVE_AVX512
 /* scan_scalar 8 cells at a time (the same operations lane by lane, so the
  * same rows). */
-__attribute__((target("avx512f,avx512vl"))) static long scan_avx512(const double *restrict bx, const double *restrict by,
-                                                                   const double *restrict bz, const int *restrict bc,
-                                                                   int lo, int e1, double xi, double yi, double zi,
-                                                                   const double *restrict geo, int *restrict out) {
-    const __m512d w = _mm512_set1_pd(geo[0]), d = _mm512_set1_pd(geo[1]), hw = _mm512_set1_pd(geo[2]),
-                  mhw = _mm512_set1_pd(-geo[2]), hd = _mm512_set1_pd(geo[3]), mhd = _mm512_set1_pd(-geo[3]),
-                  rl2 = _mm512_set1_pd(geo[4]), vx = _mm512_set1_pd(xi), vy = _mm512_set1_pd(yi),
+ST_AVX512 static long scan_avx512(const double *restrict bx, const double *restrict by, const double *restrict bz,
+                                  const int *restrict bc, int lo, int e1, double xi, double yi, double zi,
+                                  const double *restrict geo, int *restrict out) {
+    const st_box8 box = st_box8_set(geo[0], geo[1]);
+    const __m512d rl2 = _mm512_set1_pd(geo[4]), vx = _mm512_set1_pd(xi), vy = _mm512_set1_pd(yi),
                   vz = _mm512_set1_pd(zi);
     long len = 0;
     for (int jj = lo; jj < e1; jj += 8) {
-        int left = e1 - jj;
-        __mmask8 live = left >= 8 ? 0xff : (__mmask8)((1u << left) - 1);
-        __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, bx + jj), vx),
-                dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, by + jj), vy),
-                dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, bz + jj), vz);
-        __mmask8 gx = _mm512_cmp_pd_mask(dx, hw, _CMP_GT_OQ), lx = _mm512_cmp_pd_mask(dx, mhw, _CMP_LT_OQ);
-        dx = _mm512_mask_sub_pd(dx, gx, dx, w);
-        dx = _mm512_mask_add_pd(dx, lx, dx, w);
-        __mmask8 gy = _mm512_cmp_pd_mask(dy, hd, _CMP_GT_OQ), ly = _mm512_cmp_pd_mask(dy, mhd, _CMP_LT_OQ);
-        dy = _mm512_mask_sub_pd(dy, gy, dy, d);
-        dy = _mm512_mask_add_pd(dy, ly, dy, d);
-        __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+        __mmask8 live = st_live8(e1 - jj);
+        __m512d dx, dy, dz, d2 = st_sep8(live, bx + jj, by + jj, bz + jj, vx, vy, vz, &box, &dx, &dy, &dz);
         __mmask8 in = live & _mm512_cmp_pd_mask(d2, rl2, _CMP_LT_OQ);
         __m256i j = _mm256_maskz_loadu_epi32(live, bc + jj);
         _mm256_storeu_si256((__m256i *)(out + len), _mm256_maskz_compress_epi32(in, j));
@@ -285,9 +272,8 @@ __attribute__((target("avx512f,avx512vl"))) static long scan_avx512(const double
 #endif
 
 static scan_fn scan_pick(void) {
-#ifdef HAVE_SCAN_AVX512
-    if (!getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl"))
-        return scan_avx512;
+#if ST_HAVE_AVX512
+    if (st_avx512_usable()) return scan_avx512;
 #endif
     return scan_scalar;
 }

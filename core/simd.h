@@ -1,0 +1,57 @@
+/* simd.h -- the AVX-512 pieces shared by the force kernel's packing
+ * (forces.c) and the neighbour-list scan (neighbours.c). Each has a scalar
+ * twin doing lane by lane the same IEEE operations, so both paths give the
+ * same bits; ST_HAVE_AVX512 is 0 where the compiler cannot target it. */
+#ifndef ST_SIMD_H
+#define ST_SIMD_H
+
+#include <stdlib.h>
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#include <immintrin.h>
+#define ST_HAVE_AVX512 1
+#define ST_AVX512 __attribute__((target("avx512f,avx512vl")))
+
+/* This CPU runs the AVX-512 paths (unless STRATUM_NO_AVX512 is set). */
+static inline int st_avx512_usable(void) {
+    return !getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
+}
+
+/* The periodic box, broadcast: w, d and the half widths (both signs). */
+typedef struct {
+    __m512d w, d, hw, mhw, hd, mhd;
+} st_box8;
+
+ST_AVX512 static inline st_box8 st_box8_set(double w, double d) {
+    st_box8 b = {_mm512_set1_pd(w), _mm512_set1_pd(d), _mm512_set1_pd(0.5 * w),
+                 _mm512_set1_pd(-0.5 * w), _mm512_set1_pd(0.5 * d), _mm512_set1_pd(-0.5 * d)};
+    return b;
+}
+
+/* Lanes `live` of (x, y, z) - (xi, yi, zi), minimum image in x and y (as
+ * dx > w/2 ? dx - w : dx < -w/2 ? dx + w : dx), into *dx, *dy, *dz; returns
+ * d^2 = (dx dx + dy dy) + dz dz. Dead lanes read nothing and hold 0 - r_i. */
+ST_AVX512 static inline __m512d st_sep8(__mmask8 live, const double *x, const double *y, const double *z, __m512d xi,
+                                        __m512d yi, __m512d zi, const st_box8 *b, __m512d *dx_, __m512d *dy_,
+                                        __m512d *dz_) {
+    __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, x), xi), dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, y), yi),
+            dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, z), zi);
+    __mmask8 gx = _mm512_cmp_pd_mask(dx, b->hw, _CMP_GT_OQ), lx = _mm512_cmp_pd_mask(dx, b->mhw, _CMP_LT_OQ);
+    dx = _mm512_mask_sub_pd(dx, gx, dx, b->w);
+    dx = _mm512_mask_add_pd(dx, lx, dx, b->w);
+    __mmask8 gy = _mm512_cmp_pd_mask(dy, b->hd, _CMP_GT_OQ), ly = _mm512_cmp_pd_mask(dy, b->mhd, _CMP_LT_OQ);
+    dy = _mm512_mask_sub_pd(dy, gy, dy, b->d);
+    dy = _mm512_mask_add_pd(dy, ly, dy, b->d);
+    *dx_ = dx;
+    *dy_ = dy;
+    *dz_ = dz;
+    return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+}
+
+/* The live lanes of the tail of a loop with `left` items to go. */
+static inline __mmask8 st_live8(long left) { return left >= 8 ? 0xff : (__mmask8)((1u << left) - 1); }
+#else
+#define ST_HAVE_AVX512 0
+#endif
+
+#endif
