@@ -345,9 +345,10 @@ typedef struct {
     int *rb;           /* the list's length at each row end (ST_SER_BLOCK + 1) */
 } plist;
 
-/* Repulsion, l = 1 (dividing pairs are masked out): d2 in, x y z (r_j - r_i)
- * in, the force on i out. Returns clamps; *zero counts d = 0 (direction e_z,
- * from i to j > i). */
+/* Repulsion, l = 1 (dividing pairs are masked out): x y z = r_j - r_i in
+ * (d^2 recomputed with the packing's operations, so the same bits), the force
+ * on i out. Returns clamps; *zero counts d = 0 (direction e_z, from i to
+ * j > i). */
 KERNEL_CLONES
 static long law_rep(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P,
                     long *zero_) {
@@ -390,7 +391,7 @@ static void law_adh(long m, double *restrict X, double *restrict Y, double *rest
 
 /* A, scalar: rows i0 .. i1 - 1. Appends to both lists at every candidate and
  * advances each by its flag (branch-free), so each list may be written one
- * lane beyond its end. */
+ * lane beyond its end. G, K: the vector version's scratch (unused here). */
 static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict nbr,
                         const int *restrict sib, int i0, int i1, const lawp *restrict P, plist *R, plist *A,
                         double *restrict G, long K) {
