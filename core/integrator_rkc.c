@@ -223,12 +223,7 @@ static st_status rkc_step(st_sim *s, double dt, st_error *err) {
     double *y = s->pnew;
     double tol = p->tol, thr = p->movement_threshold;
 
-    st_rhs(s, s->pos, s->vel);
-    memcpy(y, s->pos, sizeof(double) * n3);
-    if (n == 0) {
-        s->accepted++;
-        return ST_OK;
-    }
+    if (!st_adaptive_begin(s)) return ST_OK;
     memcpy(fn, s->vel, sizeof(double) * n3);
 
     /* Spectral radius at the start of the event step (fixed start vector). */

@@ -79,16 +79,8 @@ static void ws_free(void *p) {
 }
 
 static ws_t *ws_get(st_sim *s) {
-    ws_t *w = s->integ_ws_free == ws_free ? s->integ_ws : NULL;
-    if (!w) {
-        if (s->integ_ws_free) s->integ_ws_free(s->integ_ws);
-        s->integ_ws = NULL;
-        s->integ_ws_free = NULL;
-        w = calloc(1, sizeof *w);
-        if (!w) return NULL;
-        s->integ_ws = w;
-        s->integ_ws_free = ws_free;
-    }
+    ws_t *w = st_integ_ws(s, sizeof *w, ws_free);
+    if (!w) return NULL;
     if (w->cap < s->n || !w->v) {
         int cap = s->cap > s->n ? s->cap : s->n;
         if (cap < 64) cap = 64;
@@ -467,12 +459,7 @@ static st_status sdirk2_step(st_sim *s, double dt, st_error *err) {
     double *y = s->pnew;
     double tol = p->tol, thr = p->movement_threshold;
 
-    st_rhs(s, s->pos, s->vel);
-    memcpy(y, s->pos, sizeof(double) * n3);
-    if (n == 0) {
-        s->accepted++;
-        return ST_OK;
-    }
+    if (!st_adaptive_begin(s)) return ST_OK;
     ws_t *w = ws_get(s);
     if (!w) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory in sdirk2 at t = %g h", s->t);
     size_t cap3 = 3 * (size_t)w->cap;

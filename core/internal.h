@@ -90,6 +90,8 @@ typedef struct st_integrator {
 
 extern const st_integrator *const st_integrators[]; /* NULL-terminated. */
 int st_integrator_find(const char *name);           /* Index or -1. */
+int st_adaptive_begin(st_sim *s); /* F at pos, pnew = pos; 0 if there are no cells (integrators.c) */
+void *st_integ_ws(st_sim *s, size_t size, void (*free_fn)(void *)); /* the integrator's work space */
 
 /* integrator_rkc.c (numerics): spectral radius of the force Jacobian at pos by
  * nonlinear power iteration with finite-difference products of st_rhs
