@@ -20,8 +20,8 @@ double st_adhesion_f(double b, double gamma) {
     return (b + c) * exp(-gamma * (b + c) * (b + c)) - c * exp(-gamma * (b * b + c * c));
 }
 
-/* f'(b), for the stiffness bound. */
-static double adhesion_df(double b, double gamma) {
+/* f'(b), for the stiffness bound and the Jacobians. */
+double st_adhesion_df(double b, double gamma) {
     double c = sqrt(1.0 / (2.0 * gamma));
     double e1 = exp(-gamma * (b + c) * (b + c)), e2 = exp(-gamma * (b * b + c * c));
     return e1 * (1.0 - 2.0 * gamma * (b + c) * (b + c)) + 2.0 * gamma * b * c * e2;
@@ -844,7 +844,7 @@ double st_lambda_max(st_sim *s, const double *pos) {
                 da = st_anchor_vector(s, r, i, v);
             }
             if (da < 0 || da >= p->detach) continue;
-            double dg = fabs(2.0 * a * adhesion_df(2.0 * da, p->gamma));
+            double dg = fabs(2.0 * a * st_adhesion_df(2.0 * da, p->gamma));
             double gd = da > 0 ? fabs(a * st_adhesion_f(2.0 * da, p->gamma) / da) : dg;
             lam[i] += 0.5 * fmax(dg, gd); /* doubled below like a pair's */
         }
@@ -875,7 +875,7 @@ void st_pair_law(const st_params *p, double d, double l, double *g, double *dg) 
         int paper = p->adhesion_form == ST_ADHESION_PAPER;
         double b = paper ? sep : 2.0 * sep / l;
         *g = -p->alpha * st_adhesion_f(b, p->gamma);
-        *dg = -p->alpha * adhesion_df(b, p->gamma) * (paper ? 1.0 : 2.0 / l);
+        *dg = -p->alpha * st_adhesion_df(b, p->gamma) * (paper ? 1.0 : 2.0 / l);
     }
 }
 

@@ -30,31 +30,6 @@
 
 #include "internal.h"
 
-/* Copy p into the evaluation buffer, wrap x and y into the box, evaluate. */
-static void eval_at(st_sim *s, const double *p, double *buf, double *k) {
-    memcpy(buf, p, sizeof(double) * 3 * (size_t)s->n);
-    st_sim_wrap(s, buf);
-    st_rhs(s, buf, k);
-}
-
-/* Largest per-cell displacement |a - b| (CD); INFINITY if b is not finite. */
-static double max_disp(int n, const double *a, const double *b, int *who) {
-    double m = 0;
-    for (int i = 0; i < n; i++) {
-        double dx = b[3 * i] - a[3 * i], dy = b[3 * i + 1] - a[3 * i + 1], dz = b[3 * i + 2] - a[3 * i + 2];
-        double d2 = dx * dx + dy * dy + dz * dz;
-        if (!(d2 <= m)) { /* also catches NaN */
-            if (!isfinite(d2)) {
-                *who = i;
-                return INFINITY;
-            }
-            m = d2;
-            *who = i;
-        }
-    }
-    return sqrt(m);
-}
-
 static st_status bs23_step(st_sim *s, double dt, st_error *err) {
     const st_params *p = s->P;
     int n = s->n;
@@ -86,20 +61,20 @@ static st_status bs23_step(st_sim *s, double dt, st_error *err) {
         double e = 0, disp = 0;
         /* Stage 2: y + h/2 k1. */
         for (size_t q = 0; q < n3; q++) y1[q] = y[q] + 0.5 * hs * k1[q];
-        disp = max_disp(n, y, y1, &who);
+        disp = st_max_disp(n, y, y1, &who);
         if (disp <= thr) {
-            eval_at(s, y1, ev, k2);
+            st_eval_at(s, y1, ev, k2);
             for (size_t q = 0; q < n3; q++) y1[q] = y[q] + 0.75 * hs * k2[q];
-            disp = max_disp(n, y, y1, &who);
+            disp = st_max_disp(n, y, y1, &who);
         }
         if (disp <= thr) {
-            eval_at(s, y1, ev, k3);
+            st_eval_at(s, y1, ev, k3);
             for (size_t q = 0; q < n3; q++)
                 y1[q] = y[q] + hs * (2.0 / 9.0 * k1[q] + 1.0 / 3.0 * k2[q] + 4.0 / 9.0 * k3[q]);
-            disp = max_disp(n, y, y1, &who);
+            disp = st_max_disp(n, y, y1, &who);
         }
         if (disp <= thr) {
-            eval_at(s, y1, ev, k4);
+            st_eval_at(s, y1, ev, k4);
             /* err = h (-5/72 k1 + 1/12 k2 + 1/9 k3 - 1/8 k4), per cell. */
             for (int i = 0; i < n && e <= INFINITY; i++) {
                 double c2 = 0;

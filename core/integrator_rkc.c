@@ -124,31 +124,6 @@ double st_rho_power(st_sim *s, const double *pos, const double *f0, int iters, d
     return rho;
 }
 
-/* Copy p into the evaluation buffer, wrap x and y into the box, evaluate. */
-static void eval_at(st_sim *s, const double *p, double *buf, double *k) {
-    memcpy(buf, p, sizeof(double) * 3 * (size_t)s->n);
-    st_sim_wrap(s, buf);
-    st_rhs(s, buf, k);
-}
-
-/* Largest per-cell displacement |b - a| (CD); INFINITY if b is not finite. */
-static double max_disp(int n, const double *a, const double *b, int *who) {
-    double m = 0;
-    for (int i = 0; i < n; i++) {
-        double dx = b[3 * i] - a[3 * i], dy = b[3 * i + 1] - a[3 * i + 1], dz = b[3 * i + 2] - a[3 * i + 2];
-        double d2 = dx * dx + dy * dy + dz * dz;
-        if (!(d2 <= m)) {
-            if (!isfinite(d2)) {
-                *who = i;
-                return INFINITY;
-            }
-            m = d2;
-            *who = i;
-        }
-    }
-    return sqrt(m);
-}
-
 /* Stages for a sub-step h at spectral radius rho. */
 static int rkc_stages(double h, double rho) {
     double m = 1.0 + sqrt(1.0 + 1.54 * h * rho);
@@ -181,7 +156,7 @@ static double rkc_substep(st_sim *s, int m, double h, const double *y, const dou
     double *yjm1 = b, *wjm2 = a;
     const double *pjm2 = y;
     for (size_t q = 0; q < n3; q++) yjm1[q] = y[q] + h * mus * f[q];
-    double disp = max_disp(n, y, yjm1, who);
+    double disp = st_max_disp(n, y, yjm1, who);
     if (!(disp <= thr)) return disp;
     double zjm1 = w0, zjm2 = 1, dzjm1 = 1, dzjm2 = 0, d2zjm1 = 0, d2zjm2 = 0;
     for (int j = 2; j <= m; j++) {
@@ -190,12 +165,12 @@ static double rkc_substep(st_sim *s, int m, double h, const double *y, const dou
         double bj = d2zj / (dzj * dzj), ajm1 = 1 - zjm1 * bjm1;
         double mu = 2 * w0 * bj / bjm1, nu = -bj / bjm2;
         mus = mu * w1 / w0;
-        eval_at(s, yjm1, ev, fj);
+        st_eval_at(s, yjm1, ev, fj);
         double *out = j == m ? yj : wjm2;
         double c0 = 1 - mu - nu, hm = h * mus, hg = -h * mus * ajm1;
         for (size_t q = 0; q < n3; q++)
             out[q] = c0 * y[q] + mu * yjm1[q] + nu * pjm2[q] + hm * fj[q] + hg * f[q];
-        disp = fmax(disp, max_disp(n, y, out, who));
+        disp = fmax(disp, st_max_disp(n, y, out, who));
         if (!(disp <= thr)) return disp;
         if (j < m) { /* shift: (j-2, j-1) <- (j-1, j) */
             wjm2 = yjm1;
@@ -251,7 +226,7 @@ static st_status rkc_step(st_sim *s, double dt, st_error *err) {
         double disp = rkc_substep(s, m, hs, y, fn, yj, ya, yb, fj, ev, thr, &who);
         double e = INFINITY;
         if (disp <= thr) {
-            eval_at(s, yj, ev, fj); /* F(y_new): the error estimate, and the next sub-step's first stage */
+            st_eval_at(s, yj, ev, fj); /* F(y_new): the error estimate, and the next sub-step's first stage */
             double e2 = 0;
             for (int i = 0; i < n; i++) {
                 double c2 = 0;

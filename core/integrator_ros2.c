@@ -132,13 +132,6 @@ static ws_t *ws_get(st_sim *s) {
 
 /* ----- the stiff part of the Jacobian ------------------------------------- */
 
-/* f'(b) of the adhesion law (for the membrane block). */
-static double adh_df(double b, double gamma) {
-    double c = sqrt(1.0 / (2.0 * gamma));
-    double e1 = exp(-gamma * (b + c) * (b + c)), e2 = exp(-gamma * (b * b + c * c));
-    return e1 * (1.0 - 2.0 * gamma * (b + c) * (b + c)) + 2.0 * gamma * b * c * e2;
-}
-
 static int pairs_reserve(ws_t *w, long need) {
     if (need <= w->pcap) return 0;
     long cap = w->pcap ? w->pcap : 4096;
@@ -253,7 +246,7 @@ static int assemble(st_sim *s, ws_t *w, const double *pos) {
             if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
                 double v[3], da = st_anchor_vector(s, r, i, v);
                 if (da <= 0 || da >= p->detach) continue;
-                double hh = -a * st_adhesion_f(2.0 * da, p->gamma), hd = -2.0 * a * adh_df(2.0 * da, p->gamma);
+                double hh = -a * st_adhesion_f(2.0 * da, p->gamma), hd = -2.0 * a * st_adhesion_df(2.0 * da, p->gamma);
                 double u[3] = {v[0] / da, v[1] / da, v[2] / da}, rad = fmax(hd, 0), tan = fmax(hh / da, 0);
                 double c = rad - tan;
                 M[0] = tan + c * u[0] * u[0];
@@ -265,7 +258,7 @@ static int assemble(st_sim *s, ws_t *w, const double *pos) {
             } else {
                 double z = r[2];
                 if (z <= 0 || z >= p->detach) continue;
-                M[5] = fmax(-2.0 * a * adh_df(2.0 * z, p->gamma), 0);
+                M[5] = fmax(-2.0 * a * st_adhesion_df(2.0 * z, p->gamma), 0);
             }
             w->nm++;
         }
@@ -371,19 +364,6 @@ static void pmul(const st_sim *s, const ws_t *w, const double *x, double *out) {
     }
 }
 
-static double cell_max(int n, const double *e, int *who) {
-    double m = 0;
-    for (int i = 0; i < n; i++) {
-        double c = e[3 * i] * e[3 * i] + e[3 * i + 1] * e[3 * i + 1] + e[3 * i + 2] * e[3 * i + 2];
-        if (!(c <= m)) {
-            if (who) *who = i;
-            if (!isfinite(c)) return INFINITY;
-            m = c;
-        }
-    }
-    return sqrt(m);
-}
-
 /* Solve (I + gh L) x = b by block-Jacobi preconditioned CG from x = 0 until
  * scale * max_cell |P r| <= atol. Returns the iterations, or -1 (breakdown,
  * not finite, or not converged within maxit). */
@@ -399,7 +379,7 @@ static int pcg(const st_sim *s, ws_t *w, double gh, const double *b, double *x, 
         return 0;
     }
     pmul(s, w, r, z);
-    if (!(scale * cell_max(n, z, NULL) > atol)) return 0;
+    if (!(scale * st_cell_max(n, z, NULL) > atol)) return 0;
     memcpy(pv, z, sizeof(double) * n3);
     double rz = 0;
     for (size_t k = 0; k < n3; k++) rz += r[k] * z[k];
@@ -415,7 +395,7 @@ static int pcg(const st_sim *s, ws_t *w, double gh, const double *b, double *x, 
         }
         pmul(s, w, r, z);
         w->iters++;
-        double zm = scale * cell_max(n, z, NULL);
+        double zm = scale * st_cell_max(n, z, NULL);
         if (!isfinite(zm)) return -1;
         if (zm <= atol) return it;
         double rz2 = 0;
@@ -428,12 +408,6 @@ static int pcg(const st_sim *s, ws_t *w, double gh, const double *b, double *x, 
 }
 
 /* ----- the step ------------------------------------------------------------ */
-
-static void eval_at(st_sim *s, const double *p, double *buf, double *k) {
-    memcpy(buf, p, sizeof(double) * 3 * (size_t)s->n);
-    st_sim_wrap(s, buf);
-    st_rhs(s, buf, k);
-}
 
 static st_status ros2_step(st_sim *s, double dt, st_error *err) {
     const st_params *p = s->P;
@@ -480,11 +454,11 @@ static st_status ros2_step(st_sim *s, double dt, st_error *err) {
         if (pcg(s, w, gh, f0, k1, hs, atol, maxit) < 0) fail = 1;
         if (!fail) {
             for (size_t q = 0; q < n3; q++) y1[q] = y[q] + hs * k1[q];
-            disp = cell_max(n, k1, &who) * hs;
+            disp = st_cell_max(n, k1, &who) * hs;
             if (!(disp <= thr)) fail = 2;
         }
         if (!fail) {
-            eval_at(s, y1, ev, b);
+            st_eval_at(s, y1, ev, b);
             for (size_t q = 0; q < n3; q++) b[q] -= 2.0 * k1[q];
             if (pcg(s, w, gh, b, k2, hs, atol, maxit) < 0) fail = 1;
         }
@@ -493,9 +467,9 @@ static st_status ros2_step(st_sim *s, double dt, st_error *err) {
                 y1[q] = y[q] + hs * (1.5 * k1[q] + 0.5 * k2[q]);
                 b[q] = 0.5 * hs * (k1[q] + k2[q]);
             }
-            est = cell_max(n, b, &who);
+            est = st_cell_max(n, b, &who);
             for (size_t q = 0; q < n3; q++) b[q] = y1[q] - y[q];
-            disp = cell_max(n, b, &who);
+            disp = st_cell_max(n, b, &who);
             if (!(disp <= thr)) {
                 est = INFINITY;
                 fail = 2;
@@ -513,7 +487,7 @@ static st_status ros2_step(st_sim *s, double dt, st_error *err) {
             h = last ? fmax(h, hn) : hn;
             if (h > dt) h = dt;
             if (t < dt) { /* F and J at the new y for the next sub-step */
-                eval_at(s, y, ev, f0);
+                st_eval_at(s, y, ev, f0);
                 if (assemble(s, w, ev)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory in ros2 at t = %g h", s->t);
             }
         } else {

@@ -157,12 +157,6 @@ static void add_pair(void *ctx, int i, int j, const double dx[3], double d2) {
     w->np++;
 }
 
-static double adh_df(double b, double gamma) {
-    double c = sqrt(1.0 / (2.0 * gamma));
-    double e1 = exp(-gamma * (b + c) * (b + c)), e2 = exp(-gamma * (b * b + c * c));
-    return e1 * (1.0 - 2.0 * gamma * (b + c) * (b + c)) + 2.0 * gamma * b * c * e2;
-}
-
 /* The torsion force on the daughter for v = r_D - r_P (MODEL.md). */
 static void torsion(double kphi, const double v[3], double f[3]) {
     f[0] = f[1] = f[2] = 0;
@@ -202,14 +196,14 @@ static st_status jacobian(st_sim *s, ws_t *w, const double *pos) {
                 double wv[3], da = st_anchor_vector(s, r, i, wv);
                 if (da <= 0 || da >= p->detach) continue;
                 /* F = hh(da) w/da, hh = -a f(2 da); dF/dr = -(hh' ww^T + hh/da (I - ww^T)) */
-                double hh = -a * st_adhesion_f(2.0 * da, p->gamma), hd = -2.0 * a * adh_df(2.0 * da, p->gamma);
+                double hh = -a * st_adhesion_f(2.0 * da, p->gamma), hd = -2.0 * a * st_adhesion_df(2.0 * da, p->gamma);
                 double u[3] = {wv[0] / da, wv[1] / da, wv[2] / da}, b = hh / da;
                 for (int x = 0; x < 3; x++)
                     for (int y = 0; y < 3; y++) D[3 * x + y] -= (x == y ? b : 0) + (hd - b) * u[x] * u[y];
             } else {
                 double z = r[2];
                 if (z <= 0 || z >= p->detach) continue;
-                D[8] += 2.0 * a * adh_df(2.0 * z, p->gamma);
+                D[8] += 2.0 * a * st_adhesion_df(2.0 * z, p->gamma);
             }
         }
     }
@@ -392,25 +386,6 @@ static int gmres(const st_sim *s, ws_t *w, double hg, const double *b, double *x
 
 /* ----- the step ------------------------------------------------------------ */
 
-static double cell_max(int n, const double *e, int *who) {
-    double m = 0;
-    for (int i = 0; i < n; i++) {
-        double c = e[3 * i] * e[3 * i] + e[3 * i + 1] * e[3 * i + 1] + e[3 * i + 2] * e[3 * i + 2];
-        if (!(c <= m)) {
-            *who = i;
-            if (!isfinite(c)) return INFINITY;
-            m = c;
-        }
-    }
-    return sqrt(m);
-}
-
-static void eval_at(st_sim *s, const double *p, double *buf, double *k) {
-    memcpy(buf, p, sizeof(double) * 3 * (size_t)s->n);
-    st_sim_wrap(s, buf);
-    st_rhs(s, buf, k);
-}
-
 /* Solve Z = base + hg f(Z) from the guess in Z. 0 on convergence, 1 if
  * Newton failed to converge, 2 if it diverged / left the admissible region. */
 static int newton(st_sim *s, ws_t *w, double hg, const double *base, const double *y, double *Z, int *who, int *stale) {
@@ -421,11 +396,11 @@ static int newton(st_sim *s, ws_t *w, double hg, const double *base, const doubl
     int refreshed = 0;
     for (int it = 0; it < p->max_iter; it++) {
         for (size_t q = 0; q < n3; q++) del[q] = Z[q] - y[q];
-        if (!(cell_max(s->n, del, who) <= p->movement_threshold)) return 2;
-        eval_at(s, Z, ev, F);
+        if (!(st_cell_max(s->n, del, who) <= p->movement_threshold)) return 2;
+        st_eval_at(s, Z, ev, F);
         for (size_t q = 0; q < n3; q++) r[q] = base[q] + hg * F[q] - Z[q];
         if (gmres(s, w, hg, r, del, 1e-3) < 0) return 2;
-        double dn = cell_max(s->n, del, who);
+        double dn = st_cell_max(s->n, del, who);
         if (!isfinite(dn)) return 2;
         for (size_t q = 0; q < n3; q++) Z[q] += del[q];
         if (dn <= p->newton_tol) return 0;
@@ -504,9 +479,9 @@ static st_status sdirk2_step(st_sim *s, double dt, st_error *err) {
             /* e = hg (k2 - k1), k2 = (Z2 - base)/hg */
             for (size_t q = 0; q < n3; q++) e[q] = (Z2[q] - base[q]) - hg * k1[q];
             if (gmres(s, w, hg, e, ef, 1e-3) < 0) memcpy(ef, e, sizeof(double) * n3);
-            est = cell_max(n, ef, &who);
+            est = st_cell_max(n, ef, &who);
             for (size_t q = 0; q < n3; q++) e[q] = Z2[q] - y[q];
-            disp = cell_max(n, e, &who);
+            disp = st_cell_max(n, e, &who);
             if (!(disp <= thr)) est = INFINITY;
         }
         if (est <= tol) {

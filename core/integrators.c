@@ -1,6 +1,7 @@
 /* integrators.c -- the table of integrators, chosen by name in the scene.
  * Each integrator lives in its own file integrator_<name>.c and exports one
  * const st_integrator. Add a new one to the X-macro list below. */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -52,4 +53,42 @@ void *st_integ_ws(st_sim *s, size_t size, void (*free_fn)(void *)) {
     s->integ_ws = calloc(1, size);
     s->integ_ws_free = s->integ_ws ? free_fn : NULL;
     return s->integ_ws;
+}
+
+/* Copy p into the evaluation buffer, wrap x and y into the box, evaluate F. */
+void st_eval_at(st_sim *s, const double *p, double *buf, double *k) {
+    memcpy(buf, p, sizeof(double) * 3 * (size_t)s->n);
+    st_sim_wrap(s, buf);
+    st_rhs(s, buf, k);
+}
+
+/* Largest per-cell norm |e_i| (CD) and its cell (who may be NULL);
+ * INFINITY at the first non-finite one. */
+double st_cell_max(int n, const double *e, int *who) {
+    double m = 0;
+    for (int i = 0; i < n; i++) {
+        double c = e[3 * i] * e[3 * i] + e[3 * i + 1] * e[3 * i + 1] + e[3 * i + 2] * e[3 * i + 2];
+        if (!(c <= m)) { /* also catches NaN */
+            if (who) *who = i;
+            if (!isfinite(c)) return INFINITY;
+            m = c;
+        }
+    }
+    return sqrt(m);
+}
+
+/* Largest per-cell displacement |b_i - a_i| (CD) and its cell; INFINITY at
+ * the first non-finite one. */
+double st_max_disp(int n, const double *a, const double *b, int *who) {
+    double m = 0;
+    for (int i = 0; i < n; i++) {
+        double dx = b[3 * i] - a[3 * i], dy = b[3 * i + 1] - a[3 * i + 1], dz = b[3 * i + 2] - a[3 * i + 2];
+        double d2 = dx * dx + dy * dy + dz * dz;
+        if (!(d2 <= m)) { /* also catches NaN */
+            *who = i;
+            if (!isfinite(d2)) return INFINITY;
+            m = d2;
+        }
+    }
+    return sqrt(m);
 }

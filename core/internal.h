@@ -92,6 +92,9 @@ extern const st_integrator *const st_integrators[]; /* NULL-terminated. */
 int st_integrator_find(const char *name);           /* Index or -1. */
 int st_adaptive_begin(st_sim *s); /* F at pos, pnew = pos; 0 if there are no cells (integrators.c) */
 void *st_integ_ws(st_sim *s, size_t size, void (*free_fn)(void *)); /* the integrator's work space */
+void st_eval_at(st_sim *s, const double *p, double *buf, double *k); /* buf = p wrapped, k = F(buf) */
+double st_cell_max(int n, const double *e, int *who);                /* max_i |e_i|; INFINITY if not finite */
+double st_max_disp(int n, const double *a, const double *b, int *who); /* max_i |b_i - a_i| */
 
 /* integrator_rkc.c (numerics): spectral radius of the force Jacobian at pos by
  * nonlinear power iteration with finite-difference products of st_rhs
@@ -309,6 +312,7 @@ void st_rhs(st_sim *s, const double *pos, double *vel);
 double st_lambda_max(st_sim *s, const double *pos);
 /* The adhesion law f(b) of MODEL.md. */
 double st_adhesion_f(double b, double gamma);
+double st_adhesion_df(double b, double gamma); /* f'(b) */
 /* The scalar pair law at distance d with rest length l: the force on i is
  * g * u (u from i to j; g < 0 pushes i away), dg = dg/dd. Zero beyond the
  * cut-off or for components the phase does not name. */
