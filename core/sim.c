@@ -532,6 +532,13 @@ const char *st_sim_phase_name(const st_sim *s) { return s->phases[s->phase].name
 long long st_sim_seed(const st_sim *s) { return s->seed; }
 long st_sim_npairs(const st_sim *s) { return s->npairs; }
 
+int st_sim_sort_cells(st_sim *s) { return st_cells_sort(s); }
+
+void st_sim_nlist_counts(const st_sim *s, long *builds, long *repairs) {
+    if (builds) *builds = s->nl.builds;
+    if (repairs) *repairs = s->nl.repairs;
+}
+
 size_t st_sim_memory(const st_sim *s) {
     size_t per = 3 * 8 * 3 + 3 * 8 * ST_WORK_VECTORS + 8 * 2 + 8 * 2 + 2 + 4 + 8 + 4 + 4;
     return sizeof *s + (size_t)s->cap * per + (size_t)s->bins_cap * 4 + (size_t)s->samples_cap * sizeof(st_sample) +

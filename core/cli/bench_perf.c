@@ -1,5 +1,10 @@
-/* bench_perf.c -- `stratum bench perf [--json] [--quick]`: the performance
- * benchmark of docs/performance.md.
+/* bench_perf.c -- `stratum bench perf [--json] [--quick] [--threads N]
+ * [--case NAME]... [--from-snapshot FILE]`: the performance benchmark of
+ * docs/performance.md. --case runs only the named cases (fill, base10,
+ * base40, base100, base40_tN, base100_tN); --from-snapshot takes the filled
+ * tissue from a snapshot of the fill (`stratum run paper-fill --snapshot-out
+ * F`) instead of running the fill, which is then not a case; --hours H runs
+ * every base for H simulated hours.
  *
  * Cases, each on one thread:
  *   fill     paper-fill for its 21 simulated days (--quick: 100 h);
@@ -9,7 +14,8 @@
  * Tiling copies every cell (position, type, age, G1, attachment and anchor)
  * into each tile with new unique ids; dividing pairs stay pairs within their
  * tile. The bases continue under the fill's parameters (pinned), after 4
- * untimed warm-up steps (the neighbour list's first build).
+ * untimed warm-up steps (the neighbour list's first build), with the cells
+ * in the locality sort's bin order, as after a base's first 256 steps.
  * For each case: cells, pair interactions per step (at the end), steps, wall
  * seconds (and CPU seconds: the machine may be shared), wall seconds per
  * simulated day, cell-steps per wall and per CPU second, and memory:
@@ -34,7 +40,7 @@ typedef struct {
     double base;                /* CD */
     int threads;                /* parallel.threads */
     int cells;
-    long pairs, steps;
+    long pairs, steps, builds, repairs; /* list rebuilds and repairs in the timed span */
     double hours, wall, cpu, per_day, cell_steps_per_s, cell_steps_per_cpu_s;
     double peak_rss, run_rss, sim_mem; /* bytes */
 } result;
@@ -64,7 +70,8 @@ static double rss_peak(void) {
 /* Run s for `hours`, filling r. */
 static int timed_run(st_sim *s, double hours, result *r) {
     st_error e = {0};
-    long st0 = st_sim_steps(s);
+    long st0 = st_sim_steps(s), b0, r0;
+    st_sim_nlist_counts(s, &b0, &r0);
     double t0 = cli_now(), c0 = cpu_now(), cs = 0, tend = st_sim_time(s) + hours;
     while (st_sim_time(s) < tend - 1e-9 && !st_sim_finished(s)) {
         cs += st_sim_ncells(s);
@@ -73,6 +80,9 @@ static int timed_run(st_sim *s, double hours, result *r) {
     r->wall = cli_now() - t0;
     r->cpu = cpu_now() - c0;
     r->steps = st_sim_steps(s) - st0;
+    st_sim_nlist_counts(s, &r->builds, &r->repairs);
+    r->builds -= b0;
+    r->repairs -= r0;
     r->hours = r->steps * st_sim_dt(s);
     r->cells = st_sim_ncells(s);
     r->pairs = st_sim_npairs(s);
@@ -117,6 +127,12 @@ static int run_base(json_t *snap, int k, double hours, int threads, result *r) {
         json_decref(snap);
         malloc_trim(0);
         int rc = 1;
+        /* The tiles come in tile order; a long run of the base is in bin
+         * order (the locality sort, every 256 steps): start from that. */
+        if (s && st_sim_sort_cells(s)) {
+            fprintf(stderr, "stratum: bench perf: out of memory sorting the base\n");
+            _exit(1);
+        }
         /* Warm-up: the first steps build the neighbour list from scratch. */
         if (s && st_sim_step(s, 4, NULL, &e)) {
             cli_fail("bench perf: tiled base", &e);
@@ -136,38 +152,32 @@ static int run_base(json_t *snap, int k, double hours, int threads, result *r) {
 }
 
 int cli_bench_perf(int argc, char **argv) {
-    int json = 0, quick = 0, threads = 2;
+    int json = 0, quick = 0, threads = 2, ncase = 0;
+    double hours_set = 0; /* --hours: every base runs this long */
+    const char *from = NULL, *want[8];
     for (int i = 0; i < argc; i++) {
         if (!strcmp(argv[i], "--json")) json = 1;
         else if (!strcmp(argv[i], "--quick")) quick = 1;
+        else if (!strcmp(argv[i], "--from-snapshot") && i + 1 < argc) from = argv[++i];
+        else if (!strcmp(argv[i], "--hours") && i + 1 < argc && atof(argv[i + 1]) > 0) hours_set = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--case") && i + 1 < argc && ncase < 8) want[ncase++] = argv[++i];
         else if (!strcmp(argv[i], "--threads") && i + 1 < argc && atoi(argv[i + 1]) >= 1 && atoi(argv[i + 1]) <= 64)
             threads = atoi(argv[++i]);
         else {
-            fprintf(stderr, "stratum: bench perf [--json] [--quick] [--threads N]\n");
+            fprintf(stderr, "stratum: bench perf [--json] [--quick] [--threads N] [--case NAME]... [--from-snapshot FILE] [--hours H]\n");
             return 2;
         }
     }
     enum { NRES = 6 };
-    result res[NRES];
-    memset(res, 0, sizeof res);
-    st_error e = {0};
-    json_t *scene = st_scene_preset("paper-fill");
-    st_sim *s = st_sim_new(scene, -1, &e);
-    json_decref(scene);
-    if (!s) return cli_fail("bench perf", &e);
-    strcpy(res[0].name, "fill");
-    res[0].base = 10;
-    if (!json) fprintf(stderr, "bench perf: paper-fill, %s...\n", quick ? "100 h" : "504 h (21 days)");
-    /* The fill: timed from a fresh simulation to the protocol's end (or 100 h). */
-    {
-        double hours = quick ? 100 : st_sim_end_time(s) - st_sim_time(s);
-        if (timed_run(s, hours, &res[0])) return 1;
-    }
-    json_t *snap = st_sim_snapshot(s);
-    st_sim_free(s);
     const int ks[5] = {1, 4, 10, 4, 10};
     const int th[5] = {1, 1, 1, threads, threads};
-    const double hrs[5] = {quick ? 2.0 : 10.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
+    double hrs[5] = {quick ? 2.0 : 10.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
+    for (int q = 0; q < 5 && hours_set > 0; q++) hrs[q] = hours_set;
+    result res[NRES];
+    int on[NRES];
+    memset(res, 0, sizeof res);
+    strcpy(res[0].name, "fill");
+    res[0].base = 10;
     res[0].threads = 1;
     for (int q = 0; q < 5; q++) {
         result *r = &res[q + 1];
@@ -175,6 +185,44 @@ int cli_bench_perf(int argc, char **argv) {
         else snprintf(r->name, sizeof r->name, "base%d", 10 * ks[q]);
         r->base = 10.0 * ks[q];
         r->threads = th[q];
+    }
+    for (int q = 0; q < NRES; q++) {
+        on[q] = ncase == 0;
+        for (int c = 0; c < ncase; c++) on[q] |= !strcmp(want[c], res[q].name);
+    }
+    for (int c = 0; c < ncase; c++) {
+        int known = 0;
+        for (int q = 0; q < NRES; q++) known |= !strcmp(want[c], res[q].name);
+        if (!known) {
+            fprintf(stderr, "stratum: bench perf: unknown case '%s' (fill, base10, base40, base100, %s, %s)\n", want[c],
+                    res[4].name, res[5].name);
+            return 2;
+        }
+    }
+    if (from) on[0] = 0; /* the filled tissue comes from the snapshot */
+    st_error e = {0};
+    json_t *snap = NULL;
+    if (from) {
+        json_error_t je;
+        if (!(snap = json_load_file(from, 0, &je))) {
+            fprintf(stderr, "stratum: bench perf: --from-snapshot %s: %s (line %d)\n", from, je.text, je.line);
+            return 1;
+        }
+    } else {
+        json_t *scene = st_scene_preset("paper-fill");
+        st_sim *s = st_sim_new(scene, -1, &e);
+        json_decref(scene);
+        if (!s) return cli_fail("bench perf", &e);
+        if (!json) fprintf(stderr, "bench perf: paper-fill, %s...\n", quick ? "100 h" : "504 h (21 days)");
+        /* The fill: timed from a fresh simulation to the protocol's end (or 100 h). */
+        double hours = quick ? 100 : st_sim_end_time(s) - st_sim_time(s);
+        if (timed_run(s, hours, &res[0])) return 1;
+        snap = st_sim_snapshot(s);
+        st_sim_free(s);
+    }
+    for (int q = 0; q < 5; q++) {
+        result *r = &res[q + 1];
+        if (!on[q + 1]) continue;
         if (!json) fprintf(stderr, "bench perf: %s (%d x %d tiles, %d thread%s), %g h...\n", r->name, ks[q], ks[q], th[q],
                            th[q] > 1 ? "s" : "", hrs[q]);
         result keep = *r;
@@ -192,20 +240,22 @@ int cli_bench_perf(int argc, char **argv) {
         json_t *cases = json_array();
         for (int q = 0; q < NRES; q++) {
             result *r = &res[q];
+            if (!on[q]) continue;
             json_array_append_new(
-                cases, json_pack("{s:s, s:i, s:f, s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
+                cases, json_pack("{s:s, s:i, s:f, s:i, s:I, s:I, s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "case",
                                  r->name, "threads", r->threads, "base_cd", r->base, "cells", r->cells, "pairs_per_step", (json_int_t)r->pairs,
-                                 "steps", (json_int_t)r->steps, "hours", r->hours, "wall_s", r->wall, "cpu_s", r->cpu,
+                                 "steps", (json_int_t)r->steps, "nlist_builds", (json_int_t)r->builds, "nlist_repairs", (json_int_t)r->repairs, "hours", r->hours, "wall_s", r->wall, "cpu_s", r->cpu,
                                  "cell_steps_per_cpu_s", r->cell_steps_per_cpu_s, "wall_s_per_day",
                                  r->per_day, "cell_steps_per_s", r->cell_steps_per_s, "peak_rss_bytes", r->peak_rss,
                                  "run_rss_bytes", r->run_rss, "sim_memory_bytes", r->sim_mem, "peak_rss_per_cell",
                                  r->cells ? r->peak_rss / r->cells : 0, "run_rss_per_cell", r->cells ? r->run_rss / r->cells : 0,
                                  "sim_memory_per_cell", r->cells ? r->sim_mem / r->cells : 0));
         }
-        /* Thread scaling: base40 and base100, threads 1 and N. */
+        /* Thread scaling: base40 and base100, threads 1 and N (when both ran). */
         json_t *scal = json_array();
         for (int q = 0; q < 2; q++) {
             const result *a = &res[2 + q], *b = &res[4 + q];
+            if (!on[2 + q] || !on[4 + q]) continue;
             json_array_append_new(scal, json_pack("{s:s, s:i, s:i, s:f, s:f, s:f}", "case", a->name, "cells", b->cells,
                                                   "threads", b->threads, "wall_s_1", a->wall, "wall_s_n", b->wall,
                                                   "speedup", b->wall > 0 ? a->wall / b->wall : 0));
@@ -217,19 +267,22 @@ int cli_bench_perf(int argc, char **argv) {
         free(txt);
         json_decref(o);
     } else {
-        printf("%-12s %3s %6s %8s %9s %7s %8s %7s %10s %11s %8s %10s %10s %10s\n", "case", "thr", "base", "cells", "pairs", "steps",
-               "wall_s", "cpu_s", "s/sim-day", "Mcellstep/s", "/cpu-s", "peakB/cell", "rssB/cell", "simB/cell");
+        printf("%-12s %3s %6s %8s %9s %7s %6s %6s %8s %7s %10s %11s %8s %10s %10s %10s\n", "case", "thr", "base", "cells", "pairs", "steps",
+               "builds", "repair", "wall_s", "cpu_s", "s/sim-day", "Mcellstep/s", "/cpu-s", "peakB/cell", "rssB/cell", "simB/cell");
         for (int q = 0; q < NRES; q++) {
             result *r = &res[q];
-            printf("%-12s %3d %6.0f %8d %9ld %7ld %8.2f %7.2f %10.2f %11.3f %8.3f %10.0f %10.0f %10.0f\n", r->name, r->threads, r->base,
-                   r->cells, r->pairs, r->steps, r->wall, r->cpu, r->per_day, r->cell_steps_per_s / 1e6,
+            if (!on[q]) continue;
+            printf("%-12s %3d %6.0f %8d %9ld %7ld %6ld %6ld %8.2f %7.2f %10.2f %11.3f %8.3f %10.0f %10.0f %10.0f\n", r->name, r->threads,
+                   r->base, r->cells, r->pairs, r->steps, r->builds, r->repairs, r->wall, r->cpu, r->per_day, r->cell_steps_per_s / 1e6,
                    r->cell_steps_per_cpu_s / 1e6, r->cells ? r->peak_rss / r->cells : 0,
                    r->cells ? r->run_rss / r->cells : 0, r->cells ? r->sim_mem / r->cells : 0);
         }
-        printf("\nthread scaling (threads >= 2: the same cells for any count):\n%-8s %8s %10s %10s %8s\n", "case", "cells", "wall_s 1",
-               "wall_s N", "speed-up");
+        if (on[2] + on[3] + on[4] + on[5] > 0)
+            printf("\nthread scaling (threads >= 2: the same cells for any count):\n%-8s %8s %10s %10s %8s\n", "case", "cells",
+                   "wall_s 1", "wall_s N", "speed-up");
         for (int q = 0; q < 2; q++) {
             const result *a = &res[2 + q], *b = &res[4 + q];
+            if (!on[2 + q] || !on[4 + q]) continue;
             char nn[24];
             snprintf(nn, sizeof nn, "%d", b->threads);
             printf("%-8s %8d %10.2f %8.2f@%s %8.2f\n", a->name, b->cells, a->wall, b->wall, nn,
