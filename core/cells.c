@@ -12,6 +12,15 @@ static int grow(void **p, size_t elem, int cap) {
     return 0;
 }
 
+/* The next capacity for `need` cells: doubling while small, 1.25x from 16384
+ * cells up (the per-cell arrays are most of a large tissue's memory: the
+ * budget is 1 KiB per cell, docs/performance.md). */
+int st_cells_next_cap(int cap, int need) {
+    if (cap < 64) cap = 64;
+    while (cap < need) cap = cap < 16384 ? 2 * cap : cap + cap / 4;
+    return cap;
+}
+
 /* Make room for cap cells. Called only when the population outgrows the
  * arrays (geometric growth), never on an ordinary step. */
 st_status st_cells_reserve(st_sim *s, int cap) {
@@ -41,7 +50,7 @@ static double draw_age(st_sim *s) {
 }
 
 static int add_cell(st_sim *s, double x, double y, double z, int type) {
-    if (s->n >= s->cap && st_cells_reserve(s, s->cap * 2)) return -1;
+    if (s->n >= s->cap && st_cells_reserve(s, st_cells_next_cap(s->cap, s->n + 1))) return -1;
     int i = s->n++;
     s->pos[3 * i] = x;
     s->pos[3 * i + 1] = y;

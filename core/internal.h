@@ -150,6 +150,7 @@ typedef struct st_nlist {
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */
     long repairs;            /* re-indexings after events (diagnostics) */
+    long repairs_binned;     /* of which found the newborns' pairs through a cell list (diagnostics) */
     int no_repair;           /* tests: rebuild after every event instead */
     /* Re-indexing scratch (st_nlist_update): */
     int rcap;                /* capacity of map, ref2, start2, flag */
@@ -280,6 +281,7 @@ st_status st_phases_build(json_t *scene, st_phase **phases, int *n, st_error *er
 
 /* cells.c */
 st_status st_cells_reserve(st_sim *s, int cap);
+int st_cells_next_cap(int cap, int need);
 st_status st_cells_init(st_sim *s, json_t *cells, st_error *err);
 void st_cells_remove(st_sim *s, int i);
 double st_cycle_length(const st_params *p, double g1);

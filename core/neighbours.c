@@ -34,6 +34,14 @@ static int grow_(void **p, size_t elem, long cap) {
     return 0;
 }
 
+/* The next capacity for `need` items: 1.5x, 1.25x from 65536 up (the list
+ * and the per-cell arrays are most of a large tissue's memory). */
+static long next_cap(long cap, long need, long min) {
+    if (cap < min) cap = min;
+    while (cap < need) cap += cap >= 65536 ? cap / 4 : cap / 2;
+    return cap;
+}
+
 void st_nlist_free(st_nlist *nl) {
     free(nl->ref);
     free(nl->ref_id);
@@ -217,8 +225,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
 
 int st_nlist_reserve(st_nlist *nl, int n) {
     if (n + 1 <= nl->cap) return 0;
-    int cap = nl->cap ? nl->cap : 64;
-    while (cap < n + 1) cap += cap / 2; /* 1.5x: per-cell arrays are a third of the memory */
+    int cap = (int)next_cap(nl->cap, n + 1, 64);
     if (grow_((void **)&nl->ref, 3 * sizeof(double), cap) || grow_((void **)&nl->ref_id, sizeof(long long), cap) ||
         grow_((void **)&nl->start, sizeof(int), cap + 1) || grow_((void **)&nl->bin_cells, sizeof(int), cap) ||
         grow_((void **)&nl->cell_bin, sizeof(int), cap) || grow_((void **)&nl->bpos, 3 * sizeof(double), cap) ||
@@ -380,8 +387,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 else hi = mid;
             }
             if (len + (e1 - lo) + 8 > nl->ecap) { /* + 8: scan may write 8 beyond */
-                long cap = nl->ecap ? nl->ecap + nl->ecap / 2 : 4096; /* 1.5x: the list is most of the memory */
-                while (cap < len + (e1 - lo) + 8) cap += cap / 2;
+                long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
+                cap = next_cap(cap, len + (e1 - lo) + 8, 4096);
                 if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
                 nl->ecap = cap;
             }
@@ -389,8 +396,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         }
         int ne = xs[i + 1] - xs[i];
         if (len + ne > nl->ecap) {
-            long cap = nl->ecap ? nl->ecap + nl->ecap / 2 : 4096; /* 1.5x: the list is most of the memory */
-            while (cap < len + ne) cap += cap / 2;
+            long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
+            cap = next_cap(cap, len + ne, 4096);
             if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
             nl->ecap = cap;
         }
@@ -436,8 +443,7 @@ static int repair_reserve(st_nlist *nl, long entries) {
         nl->rcap = nl->cap;
     }
     if (entries > nl->ecap2) {
-        long cap = nl->ecap2 ? nl->ecap2 : 4096;
-        while (cap < entries) cap += cap / 2;
+        long cap = next_cap(nl->ecap2, entries, 4096);
         if (grow_((void **)&nl->nbr2, sizeof(int), cap)) return -1;
         nl->ecap2 = cap;
     }
@@ -507,18 +513,35 @@ int st_nlist_update(st_sim *s, const double *pos) {
         }
         if (bad) return 0;
     }
-    /* Newborns' pairs, brute force against every cell (other newborns too). */
+    /* Newborns' pairs, against every cell (other newborns too): by brute
+     * force for a few, else through a cell list of ref2 with bins at least
+     * rc + hfast + max h wide (many newborns in a large tissue). Either way
+     * the same pairs; their order does not matter (rows are sorted below). */
     long nx = 0;
+    int use_bins = (long)nborn * n > 32L * 4096;
+    double hmax = 0;
+    if (use_bins) {
+        for (int c = 0; c < n; c++) hmax = h2[c] > hmax ? h2[c] : hmax;
+        use_bins = st_nlist_bins(nl, s->P, ref2, n, rc + hfast + hmax) == 0;
+    }
     for (int k = 0; k < nborn; k++) {
-        int b = born[k];
+        int b = born[k], around_b[27], m = 1;
         const double *rb = ref2 + 3 * b;
-        for (int c = 0; c < n; c++) {
-            if (c == b) continue;
-            double dx = ref2[3 * c] - rb[0], dy = ref2[3 * c + 1] - rb[1], dz = ref2[3 * c + 2] - rb[2];
-            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-            double r = rc + h2[b] + h2[c];
-            if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, c)) return 0;
+        if (use_bins) {
+            int bb = nl->cell_bin[b];
+            m = around(nl, bb % nl->nbx, (bb / nl->nbx) % nl->nby, bb / (nl->nbx * nl->nby), 1, around_b);
+        }
+        for (int q = 0; q < m; q++) {
+            int c0 = use_bins ? nl->bin_start[around_b[q]] : 0, c1 = use_bins ? nl->bin_start[around_b[q] + 1] : n;
+            for (int cc = c0; cc < c1; cc++) {
+                int c = use_bins ? nl->bin_cells[cc] : cc;
+                if (c == b) continue;
+                double dx = ref2[3 * c] - rb[0], dy = ref2[3 * c + 1] - rb[1], dz = ref2[3 * c + 2] - rb[2];
+                dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
+                dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+                double r = rc + h2[b] + h2[c];
+                if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, c)) return 0;
+            }
         }
     }
     /* Count the new rows. */
@@ -593,6 +616,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     nl->len = wr;
     nl->n = n;
     nl->repairs++;
+    nl->repairs_binned += use_bins;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     if (kernel_scratch(nl, n)) {
         nl->n = -1;

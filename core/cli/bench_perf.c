@@ -277,7 +277,7 @@ int cli_bench_perf(int argc, char **argv) {
                    r->cell_steps_per_cpu_s / 1e6, r->cells ? r->peak_rss / r->cells : 0,
                    r->cells ? r->run_rss / r->cells : 0, r->cells ? r->sim_mem / r->cells : 0);
         }
-        if (on[2] + on[3] + on[4] + on[5] > 0)
+        if ((on[2] && on[4]) || (on[3] && on[5]))
             printf("\nthread scaling (threads >= 2: the same cells for any count):\n%-8s %8s %10s %10s %8s\n", "case", "cells",
                    "wall_s 1", "wall_s N", "speed-up");
         for (int q = 0; q < 2; q++) {

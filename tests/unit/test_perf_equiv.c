@@ -244,6 +244,33 @@ static void check_equivalence(st_sim *s, const char *what) {
 
 /* ----- parallel: the threaded kernel ---------------------------------------- */
 
+static json_t *tile_snapshot(json_t *snap, int k);
+
+/* A tiled 40 x 40 CD tissue divides in 16 tiles at once: the repair finds
+ * the many newborns' pairs through a cell list instead of by brute force;
+ * the run is the same, bit for bit, as rebuilding the list after every event. */
+static void check_repair_tiled(json_t *snap150) {
+    json_t *tiled = tile_snapshot(snap150, 4);
+    st_sim *r[2] = {NULL, NULL};
+    st_error e = {0};
+    for (int k = 0; k < 2; k++) {
+        if (!(r[k] = st_sim_from_snapshot(tiled, NULL, &e))) break;
+        r[k]->nl.no_repair = k;
+        st_sim_step(r[k], 150, NULL, &e);
+    }
+    if (r[0] && r[1]) {
+        CHECK(r[0]->n == r[1]->n && same_bits(r[0]->pos, r[1]->pos, 3 * r[0]->n) &&
+                  memcmp(r[0]->id, r[1]->id, sizeof(long long) * (size_t)r[0]->n) == 0,
+              "tiled 4 x 4: repaired list (%ld repairs, %ld with the cell list) and rebuilt list: identical %d cells after 150 steps",
+              r[0]->nl.repairs, r[0]->nl.repairs_binned, r[0]->n);
+        CHECK(r[0]->nl.repairs_binned > 0, "the binned newborn search was exercised (%ld times)", r[0]->nl.repairs_binned);
+    } else
+        CHECK(0, "tiled 4 x 4 restore: %s", e.message);
+    st_sim_free(r[0]);
+    st_sim_free(r[1]);
+    json_decref(tiled);
+}
+
 /* The snapshot of a tissue tiled k x k, as `stratum bench perf` builds it. */
 static json_t *tile_snapshot(json_t *snap, int k) { return st_snapshot_tile(snap, k, NULL); }
 
@@ -379,6 +406,7 @@ int main(void) {
         json_t *snap150 = st_sim_snapshot(s);
         st_sim_free(s);
         check_threads(snap150);
+        check_repair_tiled(snap150);
         json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
