@@ -5,7 +5,8 @@
 
 #include "internal.h"
 
-static int grow(void **p, size_t elem, int cap) {
+/* realloc to cap elements (the cell arrays and the neighbour list's). */
+int st_grow(void **p, size_t elem, long cap) {
     void *q = realloc(*p, elem * (size_t)cap);
     if (!q) return -1;
     *p = q;
@@ -26,14 +27,14 @@ int st_cells_next_cap(int cap, int need) {
 st_status st_cells_reserve(st_sim *s, int cap) {
     if (cap <= s->cap) return ST_OK;
     if (cap < 64) cap = 64;
-    if (grow((void **)&s->pos, 3 * sizeof(double), cap) || grow((void **)&s->pnew, 3 * sizeof(double), cap) ||
-        grow((void **)&s->vel, 3 * sizeof(double), cap) ||
-        grow((void **)&s->work, 3 * ST_WORK_VECTORS * sizeof(double), cap) ||
-        grow((void **)&s->age, sizeof(double), cap) || grow((void **)&s->g1, sizeof(double), cap) ||
-        grow((void **)&s->anchor, 2 * sizeof(double), cap) || grow((void **)&s->type, 1, cap) ||
-        grow((void **)&s->attached, 1, cap) || grow((void **)&s->sib, sizeof(int), cap) ||
-        grow((void **)&s->id, sizeof(long long), cap) || grow((void **)&s->bin_cells, sizeof(int), cap) ||
-        grow((void **)&s->cell_bin, sizeof(int), cap) || grow((void **)&s->released, sizeof(int), cap))
+    if (st_grow((void **)&s->pos, 3 * sizeof(double), cap) || st_grow((void **)&s->pnew, 3 * sizeof(double), cap) ||
+        st_grow((void **)&s->vel, 3 * sizeof(double), cap) ||
+        st_grow((void **)&s->work, 3 * ST_WORK_VECTORS * sizeof(double), cap) ||
+        st_grow((void **)&s->age, sizeof(double), cap) || st_grow((void **)&s->g1, sizeof(double), cap) ||
+        st_grow((void **)&s->anchor, 2 * sizeof(double), cap) || st_grow((void **)&s->type, 1, cap) ||
+        st_grow((void **)&s->attached, 1, cap) || st_grow((void **)&s->sib, sizeof(int), cap) ||
+        st_grow((void **)&s->id, sizeof(long long), cap) || st_grow((void **)&s->bin_cells, sizeof(int), cap) ||
+        st_grow((void **)&s->cell_bin, sizeof(int), cap) || st_grow((void **)&s->released, sizeof(int), cap))
         return ST_ERR_NOMEM;
     /* Velocities of new cells read as zero until computed. */
     memset(s->vel + 3 * (size_t)s->cap, 0, 3 * sizeof(double) * (size_t)(cap - s->cap));

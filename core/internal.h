@@ -282,6 +282,7 @@ st_status st_phases_build(json_t *scene, st_phase **phases, int *n, st_error *er
 /* cells.c */
 st_status st_cells_reserve(st_sim *s, int cap);
 int st_cells_next_cap(int cap, int need);
+int st_grow(void **p, size_t elem, long cap);
 st_status st_cells_init(st_sim *s, json_t *cells, st_error *err);
 void st_cells_remove(st_sim *s, int i);
 double st_cycle_length(const st_params *p, double g1);

@@ -27,16 +27,11 @@
 #include "internal.h"
 #include "simd.h"
 
-static int grow_(void **p, size_t elem, long cap) {
-    void *q = realloc(*p, elem * (size_t)cap);
-    if (!q) return -1;
-    *p = q;
-    return 0;
-}
 
 /* The next capacity for `need` items: 1.5x, 1.25x from 65536 up (the list
  * and the per-cell arrays are most of a large tissue's memory). */
 static long next_cap(long cap, long need, long min) {
+    if (cap == 0 && need > min) return need + need / 16; /* the first build: about what it needs */
     if (cap < min) cap = min;
     while (cap < need) cap += cap >= 65536 ? cap / 4 : cap / 2;
     return cap;
@@ -135,7 +130,7 @@ static int around(const st_nlist *nl, int bx, int by, int bz, int reach, int *ou
 static int add_extra(st_nlist *nl, long *nx, int u, int v) {
     if (2 * (*nx + 1) > nl->xcap) {
         long cap = nl->xcap ? 2 * nl->xcap : 1024;
-        if (grow_((void **)&nl->xbuf, sizeof(int), cap)) return -1;
+        if (st_grow((void **)&nl->xbuf, sizeof(int), cap)) return -1;
         nl->xcap = cap;
     }
     nl->xbuf[2 * *nx] = u < v ? u : v;
@@ -171,7 +166,7 @@ static int kernel_scratch(st_nlist *nl, int n) {
     if (mb + 8 > nl->kcap) {
         long cap = nl->kcap ? nl->kcap : 256;
         while (cap < mb + 8) cap *= 2;
-        if (grow_((void **)&nl->kbuf, ST_NL_KCOLS * sizeof(double), cap)) return -1;
+        if (st_grow((void **)&nl->kbuf, ST_NL_KCOLS * sizeof(double), cap)) return -1;
         nl->kcap = cap;
     }
     return 0;
@@ -197,7 +192,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     if (nb + 1 > nl->bins_cap) {
         long cap = nl->bins_cap ? nl->bins_cap : 64;
         while (cap < nb + 1) cap *= 2;
-        if (grow_((void **)&nl->bin_start, sizeof(int), cap)) return -1;
+        if (st_grow((void **)&nl->bin_start, sizeof(int), cap)) return -1;
         nl->bins_cap = (int)cap;
     }
     if (n > nl->cap) return -1;
@@ -226,10 +221,10 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
 int st_nlist_reserve(st_nlist *nl, int n) {
     if (n + 1 <= nl->cap) return 0;
     int cap = (int)next_cap(nl->cap, n + 1, 64);
-    if (grow_((void **)&nl->ref, 3 * sizeof(double), cap) || grow_((void **)&nl->ref_id, sizeof(long long), cap) ||
-        grow_((void **)&nl->start, sizeof(int), cap + 1) || grow_((void **)&nl->bin_cells, sizeof(int), cap) ||
-        grow_((void **)&nl->cell_bin, sizeof(int), cap) || grow_((void **)&nl->bpos, 3 * sizeof(double), cap) ||
-        grow_((void **)&nl->h, sizeof(double), cap) || grow_((void **)&nl->xstart, sizeof(int), cap + 1))
+    if (st_grow((void **)&nl->ref, 3 * sizeof(double), cap) || st_grow((void **)&nl->ref_id, sizeof(long long), cap) ||
+        st_grow((void **)&nl->start, sizeof(int), cap + 1) || st_grow((void **)&nl->bin_cells, sizeof(int), cap) ||
+        st_grow((void **)&nl->cell_bin, sizeof(int), cap) || st_grow((void **)&nl->bpos, 3 * sizeof(double), cap) ||
+        st_grow((void **)&nl->h, sizeof(double), cap) || st_grow((void **)&nl->xstart, sizeof(int), cap + 1))
         return -1;
     nl->cap = cap;
     return 0;
@@ -358,7 +353,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     if (nx + 1 > nl->xrcap) {
         long cap = nl->xrcap ? nl->xrcap : 1024;
         while (cap < nx + 1) cap *= 2;
-        if (grow_((void **)&nl->xrow, sizeof(int), cap)) return -1;
+        if (st_grow((void **)&nl->xrow, sizeof(int), cap)) return -1;
         nl->xrcap = cap;
     }
     int *xrow = nl->xrow;
@@ -389,7 +384,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             if (len + (e1 - lo) + 8 > nl->ecap) { /* + 8: scan may write 8 beyond */
                 long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
                 cap = next_cap(cap, len + (e1 - lo) + 8, 4096);
-                if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
+                if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
                 nl->ecap = cap;
             }
             len += scan(bpx, bpy, bpz, bc, lo, e1, xi, yi, zi, geo, nl->nbr + len);
@@ -398,7 +393,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         if (len + ne > nl->ecap) {
             long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
             cap = next_cap(cap, len + ne, 4096);
-            if (grow_((void **)&nl->nbr, sizeof(int), cap)) return -1;
+            if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
             nl->ecap = cap;
         }
         for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
@@ -437,14 +432,14 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
 
 static int repair_reserve(st_nlist *nl, long entries) {
     if (nl->cap > nl->rcap) {
-        if (grow_((void **)&nl->map, sizeof(int), nl->cap) || grow_((void **)&nl->ref2, 3 * sizeof(double), nl->cap) ||
-            grow_((void **)&nl->start2, sizeof(int), nl->cap + 1) || grow_((void **)&nl->h2, sizeof(double), nl->cap))
+        if (st_grow((void **)&nl->map, sizeof(int), nl->cap) || st_grow((void **)&nl->ref2, 3 * sizeof(double), nl->cap) ||
+            st_grow((void **)&nl->start2, sizeof(int), nl->cap + 1) || st_grow((void **)&nl->h2, sizeof(double), nl->cap))
             return -1;
         nl->rcap = nl->cap;
     }
     if (entries > nl->ecap2) {
         long cap = next_cap(nl->ecap2, entries, 4096);
-        if (grow_((void **)&nl->nbr2, sizeof(int), cap)) return -1;
+        if (st_grow((void **)&nl->nbr2, sizeof(int), cap)) return -1;
         nl->ecap2 = cap;
     }
     return 0;
