@@ -392,16 +392,16 @@ static void law_adh(long m, double *restrict X, double *restrict Y, double *rest
 /* A, scalar: rows i0 .. i1 - 1. Appends to both lists at every candidate and
  * advances each by its flag (branch-free), so each list may be written one
  * lane beyond its end. G, K: the vector version's scratch (unused here). */
-static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict nbr,
-                        const int *restrict sib, int i0, int i1, const lawp *restrict P, plist *R, plist *A,
-                        double *restrict G, long K) {
+static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict stop,
+                        const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
+                        plist *R, plist *A, double *restrict G, long K) {
     const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
     long nr = 0, na = 0;
     R->rb[0] = A->rb[0] = 0;
     for (int i = i0; i < i1; i++) {
         const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
         const int sj = sib[i] > i ? sib[i] : -1;
-        for (long k = start[i]; k < start[i + 1]; k++) {
+        for (long k = start[i]; k < stop[i]; k++) {
             const int j = nbr[k];
             const double *pj = pos + 3 * j;
             double dx = pj[0] - xi, dy = pj[1] - yi, dz = pj[2] - zi;
@@ -434,29 +434,33 @@ AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d
  * candidates of a row at a time (the tail masked); the same operations as
  * pack_scalar lane by lane, so the same lists. Writes up to 8 lanes beyond
  * each list's end. */
-AVX512 static void pack_avx512(const double *restrict pos, const int *restrict start, const int *restrict nbr,
-                               const int *restrict sib, int i0, int i1, const lawp *restrict P, plist *R, plist *A,
-                               double *restrict G, long K) {
+AVX512 static void pack_avx512(const double *restrict pos, const int *restrict start, const int *restrict stop,
+                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
+                               plist *R, plist *A, double *restrict G, long K) {
     const st_box8 box = st_box8_set(P->w, P->d);
     const __m512d rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
     double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
-    const long k0 = start[i0], m = start[i1] - k0;
-    for (long k = 0; k < m; k++) {
-        const double *pj = pos + 3 * nbr[k0 + k];
-        GX[k] = pj[0];
-        GY[k] = pj[1];
-        GZ[k] = pj[2];
-    }
+    long g = 0;
+    for (int i = i0; i < i1; i++) /* the rows one after another */
+        for (long k = start[i]; k < stop[i]; k++, g++) {
+            const double *pj = pos + 3 * nbr[k];
+            GX[g] = pj[0];
+            GY[g] = pj[1];
+            GZ[g] = pj[2];
+        }
     long nr = 0, na = 0;
     R->rb[0] = A->rb[0] = 0;
+    g = 0;
     for (int i = i0; i < i1; i++) {
         const __m512d xi = _mm512_set1_pd(pos[3 * i]), yi = _mm512_set1_pd(pos[3 * i + 1]),
                       zi = _mm512_set1_pd(pos[3 * i + 2]);
         const __m256i sj = _mm256_set1_epi32(sib[i] > i ? sib[i] : -1);
-        for (long k = start[i] - k0, e = start[i + 1] - k0; k < e; k += 8) {
+        const int *restrict row = nbr + start[i];
+        const long e = stop[i] - start[i];
+        for (long k = 0; k < e; k += 8) {
             __mmask8 live = st_live8(e - k);
-            __m256i j = _mm256_maskz_loadu_epi32(live, nbr + k0 + k);
-            __m512d dx, dy, dz, d2 = st_sep8(live, GX + k, GY + k, GZ + k, xi, yi, zi, &box, &dx, &dy, &dz);
+            __m256i j = _mm256_maskz_loadu_epi32(live, row + k);
+            __m512d dx, dy, dz, d2 = st_sep8(live, GX + g + k, GY + g + k, GZ + g + k, xi, yi, zi, &box, &dx, &dy, &dz);
             __mmask8 ok = live & ~_mm256_cmpeq_epi32_mask(j, sj);
             __mmask8 mr = ok & _mm512_cmp_pd_mask(d2, one, _CMP_LT_OQ);
             __mmask8 ma = ok & _mm512_cmp_pd_mask(d2, one, _CMP_GE_OQ) & _mm512_cmp_pd_mask(d2, rc2, _CMP_LT_OQ);
@@ -465,14 +469,15 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
             nr += __builtin_popcount(mr);
             na += __builtin_popcount(ma);
         }
+        g += e;
         R->rb[i - i0 + 1] = (int)nr;
         A->rb[i - i0 + 1] = (int)na;
     }
 }
 #endif
 
-typedef void (*pack_fn)(const double *, const int *, const int *, const int *, int, int, const lawp *, plist *, plist *,
-                        double *, long);
+typedef void (*pack_fn)(const double *, const int *, const int *, const int *, const int *, int, int, const lawp *,
+                        plist *, plist *, double *, long);
 
 static pack_fn pack_pick(void) {
 #if ST_HAVE_AVX512
@@ -530,7 +535,7 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     long npairs = 0, clamps = 0, zero = 0;
     for (int i0 = 0; i0 < n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < n ? i0 + ST_SER_BLOCK : n;
-        pack(pos, start, nbr, sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K);
+        pack(pos, start, nl->stop, nbr, sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K);
         long nr = rbr[i1 - i0], na = rba[i1 - i0];
         npairs += nr + na;
         if (P.rep) {
@@ -571,7 +576,7 @@ long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
     long count = 0;
     for (int i0 = 0; i0 < s->n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < s->n ? i0 + ST_SER_BLOCK : s->n;
-        pack(pos, nl->start, nl->nbr, s->sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K); /* rc2 = 1: A stays empty */
+        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K); /* rc2 = 1: A stays empty */
         for (int i = i0; i < i1; i++) {
             for (long q = R.rb[i - i0]; q < R.rb[i - i0 + 1]; q++) {
                 double dx[3] = {R.x[q], R.y[q], R.z[q]};
@@ -638,7 +643,7 @@ static void par_pass1(void *ctx, int ch, int self) {
     for (int i = r0; i < r1; i++) nsib += sib[i] > i; /* added by pair() afterwards */
     for (int i0 = r0; i0 < r1; i0 += ST_SER_BLOCK) { /* the serial kernel's blocks, into the partials */
         int i1 = i0 + ST_SER_BLOCK < r1 ? i0 + ST_SER_BLOCK : r1;
-        pack(pos, start, nbr, sib, i0, i1, &J->P, &R, &A, W + 8 * K, K);
+        pack(pos, start, nl->stop, nbr, sib, i0, i1, &J->P, &R, &A, W + 8 * K, K);
         long nr = rbr[i1 - i0], na = rba[i1 - i0];
         C.npairs += nr + na;
         if (J->P.rep) {
@@ -681,8 +686,8 @@ static int par_prepare(st_nlist *nl, int n, int rows, int nch, int threads) {
         long off = 0;
         for (int c = 0; c < nch; c++) {
             int r0 = c * rows, r1 = r0 + rows < n ? r0 + rows : n, jm = r1 - 1;
-            for (long k = nl->start[r0]; k < nl->start[r1]; k++) /* every entry: rows need not be sorted */
-                jm = nl->nbr[k] > jm ? nl->nbr[k] : jm;
+            for (int r = r0; r < r1; r++) /* rows ascending: the last entry is the largest */
+                if (nl->stop[r] > nl->start[r] && nl->nbr[nl->stop[r] - 1] > jm) jm = nl->nbr[nl->stop[r] - 1];
             nl->pjmax[c] = jm;
             nl->poff[c] = off;
             off += jm - r0 + 1;

@@ -132,6 +132,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
 #endif
 #define ST_NL_HFAST 0.5    /* allowance of the cells of a dividing pair, CD */
+#define ST_NL_SLACK 4      /* free entries at the end of every row after a build (the repair inserts there) */
 #define ST_PAR_CHUNKS 16   /* parallel: fixed row chunks of the threaded kernel (never the thread count) */
 
 typedef struct st_nlist {
@@ -140,9 +141,11 @@ typedef struct st_nlist {
     double rc, skin, w, d;   /* cut-off, skin and domain of the last build */
     double *ref;             /* 3n: positions at the build */
     long long *ref_id;       /* n: ids at the build (slough, division, sort invalidate) */
-    int *start;              /* n + 1: row i is nbr[start[i] .. start[i+1]) */
+    int *start;              /* n: row i is nbr[start[i] .. stop[i]), room up to lim[i] */
+    int *stop, *lim;         /* n each */
     int *nbr;                /* neighbours j > i within rc + skin, ascending per row */
-    long len, ecap;          /* entries used, capacity */
+    long len, ecap;          /* entries used (rows, their free room, and rows left behind by repairs), capacity */
+    long garbage;            /* entries of rows the repair moved away from (reclaimed by the next build) */
     int nbx, nby, nbz, bins_cap;
     int *bin_start, *bin_cells, *cell_bin; /* the build's cell list */
     double *bpos;            /* 3n: positions in bin order (build scratch) */
@@ -152,13 +155,11 @@ typedef struct st_nlist {
     long repairs;            /* re-indexings after events (diagnostics) */
     long repairs_binned;     /* of which found the newborns' pairs through a cell list (diagnostics) */
     int no_repair;           /* tests: rebuild after every event instead */
-    /* Re-indexing scratch (st_nlist_update): */
-    int rcap;                /* capacity of map, ref2, start2, flag */
-    int *map, *start2, *nbr2, *xbuf;
-    double *ref2;
-    uint8_t *flag;
-    long ecap2, xcap;
-    double *h, *h2;          /* per-cell allowance at the build (cap), and repair scratch (rcap) */
+    /* Repair scratch (st_nlist_update): */
+    int *map;                /* cap: old slot -> new slot */
+    int *xbuf;               /* pairs (lo, hi): the build's extra pairs, the repair's changed pairs */
+    long xcap;
+    double *h;               /* per-cell allowance at the build (cap) */
     int *xstart, *xrow;      /* build scratch: pairs of fast cells, by lower index */
     long xrcap;
     double skin_set;         /* skin to use; 0 = ST_NL_SKIN, < 0 = no list (plain cell list) */

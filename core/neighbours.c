@@ -47,16 +47,13 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->cell_bin);
     free(nl->kbuf);
     free(nl->bpos);
+    free(nl->stop);
+    free(nl->lim);
     free(nl->map);
-    free(nl->ref2);
-    free(nl->start2);
-    free(nl->flag);
-    free(nl->nbr2);
     free(nl->xbuf);
     free(nl->xrow);
     free(nl->xstart);
     free(nl->h);
-    free(nl->h2);
     free(nl->fe); /* parallel: the threaded kernel's buffers */
     free(nl->wbuf);
     memset(nl, 0, sizeof *nl);
@@ -64,10 +61,9 @@ void st_nlist_free(st_nlist *nl) {
 }
 
 size_t st_nlist_memory(const st_nlist *nl) {
-    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 3 * 8) + (size_t)nl->ecap * 4 + (size_t)nl->bins_cap * 4 +
-           (size_t)nl->kcap * ST_NL_KCOLS * 8 +
-           (size_t)nl->rcap * (4 + 3 * 8 + 4 + 1) + (size_t)nl->ecap2 * 4 + (size_t)nl->xcap * 4 +
-           (size_t)nl->xrcap * 4 + (size_t)nl->cap * (8 + 4) + (size_t)nl->rcap * 8 +
+    /* per cell: ref, ref_id, start, stop, lim, bin_cells, cell_bin, bpos, h, xstart, map */
+    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4) + (size_t)nl->ecap * 4 +
+           (size_t)nl->bins_cap * 4 + (size_t)nl->kcap * ST_NL_KCOLS * 8 + (size_t)nl->xcap * 4 + (size_t)nl->xrcap * 4 +
            (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
 }
 
@@ -160,7 +156,8 @@ static int kernel_scratch(st_nlist *nl, int n) {
     long mb = 0;
     for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
         int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
-        long e = nl->start[i1] - nl->start[i0];
+        long e = 0;
+        for (int i = i0; i < i1; i++) e += nl->stop[i] - nl->start[i];
         if (e > mb) mb = e;
     }
     if (mb + 8 > nl->kcap) {
@@ -222,7 +219,9 @@ int st_nlist_reserve(st_nlist *nl, int n) {
     if (n + 1 <= nl->cap) return 0;
     int cap = (int)next_cap(nl->cap, n + 1, 64);
     if (st_grow((void **)&nl->ref, 3 * sizeof(double), cap) || st_grow((void **)&nl->ref_id, sizeof(long long), cap) ||
-        st_grow((void **)&nl->start, sizeof(int), cap + 1) || st_grow((void **)&nl->bin_cells, sizeof(int), cap) ||
+        st_grow((void **)&nl->start, sizeof(int), cap + 1) || st_grow((void **)&nl->stop, sizeof(int), cap) ||
+        st_grow((void **)&nl->lim, sizeof(int), cap) || st_grow((void **)&nl->map, sizeof(int), cap) ||
+        st_grow((void **)&nl->bin_cells, sizeof(int), cap) ||
         st_grow((void **)&nl->cell_bin, sizeof(int), cap) || st_grow((void **)&nl->bpos, 3 * sizeof(double), cap) ||
         st_grow((void **)&nl->h, sizeof(double), cap) || st_grow((void **)&nl->xstart, sizeof(int), cap + 1))
         return -1;
@@ -381,26 +380,30 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 if (bc[mid] <= i) lo = mid + 1;
                 else hi = mid;
             }
-            if (len + (e1 - lo) + 8 > nl->ecap) { /* + 8: scan may write 8 beyond */
+            if (len + (e1 - lo) + 8 + ST_NL_SLACK > nl->ecap) { /* + 8: scan may write 8 beyond */
                 long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
-                cap = next_cap(cap, len + (e1 - lo) + 8, 4096);
+                cap = next_cap(cap, len + (e1 - lo) + 8 + ST_NL_SLACK, 4096);
                 if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
                 nl->ecap = cap;
             }
             len += scan(bpx, bpy, bpz, bc, lo, e1, xi, yi, zi, geo, nl->nbr + len);
         }
         int ne = xs[i + 1] - xs[i];
-        if (len + ne > nl->ecap) {
+        if (len + ne + 8 + ST_NL_SLACK > nl->ecap) {
             long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
-            cap = next_cap(cap, len + ne, 4096);
+            cap = next_cap(cap, len + ne + 8 + ST_NL_SLACK, 4096);
             if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
             nl->ecap = cap;
         }
         for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
         len = sort_row(nl->nbr, start[i], len);
+        nl->stop[i] = (int)len;
+        len += ST_NL_SLACK; /* room for the repair */
+        nl->lim[i] = (int)len;
     }
     start[n] = (int)len;
     nl->len = len;
+    nl->garbage = 0;
     if (kernel_scratch(nl, n)) return -1;
     memcpy(nl->ref, pos, 3 * sizeof(double) * (size_t)n);
     memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
@@ -417,45 +420,113 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
 /* ----- repair after events ----------------------------------------------------
  *
  * Sloughing (swap-remove) and division (append) change a few array slots
- * every few steps; rebuilding the whole list for them would cost more than
- * the force evaluations in between, and in a 100 x 100 CD tissue there are
- * events in every step. Instead the list is re-indexed: surviving pairs are
- * mapped to the cells' new slots, pairs with removed cells dropped, and a cell
- * born since the build gets the allowance ST_NL_HFAST around its current
- * position and every cell within rc + h_b + h_c of it (a brute-force pass,
- * O(n) per newborn). The result again satisfies the list's invariant, so the
- * forces are the same bits as after a fresh build. Falls back to a rebuild
- * (returns 0) when many slots changed (the locality sort) or a cell moved
- * beyond its allowance. */
+ * every few steps, and in a 100 x 100 CD tissue in every step; rebuilding the
+ * whole list for them, or even re-indexing all of it, would cost as much as
+ * the force evaluations in between. The repair edits only the rows that
+ * change, in place: every row has free room at its end (ST_NL_SLACK entries
+ * after a build), and a row that outgrows its room moves to the end of the
+ * array (the old room is garbage until the next build).
+ *  1. The changed slots: old slots whose cell left or moved, new slots whose
+ *     cell arrived or was born (ids compared; O(n)). Every cell, old or
+ *     newborn, must be within its allowance of its reference position, else
+ *     a rebuild.
+ *  2. Out: every pair of a changed old cell c. Its row is emptied; the rows
+ *     a < c holding c are found among the cells a whose reference positions
+ *     are within rc + 2 max h of c's (a pair is only ever listed that close;
+ *     a cell list of the references when there are many), and c is deleted
+ *     from them. The pairs go to a buffer, mapped to the new slots (pairs
+ *     with a cell that left are dropped).
+ *  3. The moved cells take their reference positions and allowances along;
+ *     a newborn gets ST_NL_HFAST around where it is, and every cell within
+ *     rc + h_b + h_c of it joins the buffer (brute force, or a cell list).
+ *  4. In: the buffer sorted by (row, entry), merged into the rows (repeats
+ *     dropped).
+ * The result satisfies the list's invariant (every pair within rc + h_i +
+ * h_j at the references, rows ascending), so the forces are the same bits as
+ * after a fresh build. Falls back to a rebuild (returns 0) when many slots
+ * changed (the locality sort), a cell moved beyond its allowance, or the
+ * garbage outgrew half the live entries. O(n) to find the changes and check
+ * the allowances, plus O(row) per changed pair. */
 
 #define REPAIR_MAX 4096 /* changed slots beyond which a rebuild is cheaper */
 
-static int repair_reserve(st_nlist *nl, long entries) {
-    if (nl->cap > nl->rcap) {
-        if (st_grow((void **)&nl->map, sizeof(int), nl->cap) || st_grow((void **)&nl->ref2, 3 * sizeof(double), nl->cap) ||
-            st_grow((void **)&nl->start2, sizeof(int), nl->cap + 1) || st_grow((void **)&nl->h2, sizeof(double), nl->cap))
-            return -1;
-        nl->rcap = nl->cap;
+/* Delete v from row r (ascending) if it is there: 1 if it was. */
+static int row_delete(st_nlist *nl, int r, int v) {
+    int *a = nl->nbr, lo = nl->start[r], hi = nl->stop[r], e = hi;
+    while (lo < hi) {
+        int mid = (lo + hi) >> 1;
+        if (a[mid] < v) lo = mid + 1;
+        else hi = mid;
     }
-    if (entries > nl->ecap2) {
-        long cap = next_cap(nl->ecap2, entries, 4096);
-        if (st_grow((void **)&nl->nbr2, sizeof(int), cap)) return -1;
-        nl->ecap2 = cap;
+    if (lo == e || a[lo] != v) return 0;
+    memmove(a + lo, a + lo + 1, sizeof(int) * (size_t)(e - lo - 1));
+    nl->stop[r] = e - 1;
+    return 1;
+}
+
+/* Merge the m entries v (any order) into row r, repeats dropped; the row
+ * moves to the end of the array when they do not fit. -1: out of memory. */
+static int row_merge(st_nlist *nl, int r, const int *v, int m) {
+    int c = nl->stop[r] - nl->start[r];
+    if (c + m > nl->lim[r] - nl->start[r]) {
+        long cap = c + m + ST_NL_SLACK, at = nl->len;
+        if (at + cap + 8 > nl->ecap) {
+            long nc = next_cap(nl->ecap, at + cap + 8, 4096);
+            if (st_grow((void **)&nl->nbr, sizeof(int), nc)) return -1;
+            nl->ecap = nc;
+        }
+        memcpy(nl->nbr + at, nl->nbr + nl->start[r], sizeof(int) * (size_t)c);
+        nl->garbage += nl->lim[r] - nl->start[r];
+        nl->start[r] = (int)at;
+        nl->stop[r] = (int)at + c;
+        nl->lim[r] = (int)(at + cap);
+        nl->len = at + cap;
     }
+    int *a = nl->nbr;
+    long e = nl->stop[r];
+    for (int q = 0; q < m; q++) a[e++] = v[q];
+    nl->stop[r] = (int)sort_row(a, nl->start[r], e);
     return 0;
 }
 
-/* Valid for pos, possibly after re-indexing: 1; a rebuild is needed: 0. */
+static int cmp_pair(const void *x, const void *y) {
+    const int *p = x, *q = y;
+    if (p[0] != q[0]) return p[0] < q[0] ? -1 : 1;
+    return (p[1] > q[1]) - (p[1] < q[1]);
+}
+
+/* Runs the statements for every cell a in the 27 bins around cell c's (bins
+ * made by st_nlist_bins), or for every cell a < n without bins. */
+#define FOR_NEAR(nl, use_bins, c, n, ...)                                                                   \
+    do {                                                                                                    \
+        int around_b_[27], m_ = 1;                                                                          \
+        if (use_bins) {                                                                                     \
+            int bb_ = (nl)->cell_bin[c];                                                                    \
+            m_ = around((nl), bb_ % (nl)->nbx, (bb_ / (nl)->nbx) % (nl)->nby, bb_ / ((nl)->nbx * (nl)->nby), 1, \
+                        around_b_);                                                                         \
+        }                                                                                                   \
+        for (int q_ = 0; q_ < m_; q_++) {                                                                   \
+            int e0_ = (use_bins) ? (nl)->bin_start[around_b_[q_]] : 0;                                      \
+            int e1_ = (use_bins) ? (nl)->bin_start[around_b_[q_] + 1] : (n);                                \
+            for (int ee_ = e0_; ee_ < e1_; ee_++) {                                                         \
+                int a = (use_bins) ? (nl)->bin_cells[ee_] : ee_;                                            \
+                __VA_ARGS__                                                                                 \
+            }                                                                                               \
+        }                                                                                                   \
+    } while (0)
+
+/* Valid for pos, possibly after the repair: 1; a rebuild is needed: 0. */
 int st_nlist_update(st_sim *s, const double *pos) {
     st_nlist *nl = &s->nl;
     const int n = s->n, no = nl->n;
     if (no < 0 || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
     if (no == n && st_nlist_valid(s, pos)) return 1;
-    if (nl->no_repair) return 0;
-    const long long *id = s->id, *rid = nl->ref_id;
-    /* Changed slots: new slots whose id is not the old one, and old ones. */
+    if (nl->no_repair || nl->garbage > (nl->len - nl->garbage) / 2) return 0;
+    const long long *id = s->id;
+    long long *rid = nl->ref_id;
+    /* 1. Changed slots: new slots whose id is not the old one, and old ones. */
     static const int LIM = REPAIR_MAX;
-    int cn[REPAIR_MAX], co[REPAIR_MAX], ncn = 0, nco = 0;
+    int cn[REPAIR_MAX], co[REPAIR_MAX], src[REPAIR_MAX], ncn = 0, nco = 0;
     int mn = n < no ? n : no;
     for (int a = 0; a < mn; a++)
         if (id[a] != rid[a]) {
@@ -473,145 +544,156 @@ int st_nlist_update(st_sim *s, const double *pos) {
     }
     if (ncn == 0 && nco == 0) return 0; /* same cells: a cell moved too far */
     if (ncn > n / 4 + 8) return 0;      /* e.g. after the locality sort */
-    if (st_nlist_reserve(nl, n) || repair_reserve(nl, 0)) return 0;
-    int *map = nl->map;
+    if (st_nlist_reserve(nl, n > no ? n : no)) return 0;
+    int *map = nl->map; /* old slot -> new slot, -1: gone */
     for (int a = 0; a < no; a++) map[a] = a < n ? a : -1;
     for (int q = 0; q < nco; q++) map[co[q]] = -1;
     /* Match changed old slots to changed new slots by id (few of each). */
-    int born[REPAIR_MAX], nborn = 0;
     for (int p = 0; p < ncn; p++) {
         int b = cn[p], found = -1;
         for (int q = 0; q < nco && found < 0; q++)
             if (rid[co[q]] == id[b]) found = co[q];
+        src[p] = found;
         if (found >= 0) map[found] = b;
-        else born[nborn++] = b;
     }
-    /* New reference positions and allowances; newborns start here. */
-    double *ref2 = nl->ref2, *h2 = nl->h2, hfast = ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin;
-    for (int a = 0; a < no; a++)
-        if (map[a] >= 0) {
-            memcpy(ref2 + 3 * map[a], nl->ref + 3 * a, 3 * sizeof(double));
-            h2[map[a]] = nl->h[a];
-        }
-    for (int k = 0; k < nborn; k++) {
-        memcpy(ref2 + 3 * born[k], pos + 3 * born[k], 3 * sizeof(double));
-        h2[born[k]] = hfast;
-    }
-    double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d, rc = nl->rc;
+    double *ref = nl->ref, *h = nl->h, hfast = ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin;
+    const double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d, rc = nl->rc;
+#define MIN_IMAGE(dx, dy)                                     \
+    do {                                                      \
+        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);     \
+        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);     \
+    } while (0)
+    /* The list stays valid while the two largest excesses (movement since the
+     * reference minus allowance) sum below 0, as in st_nlist_valid; a newborn
+     * starts at its reference (excess -hfast). */
     {
         int bad = 0;
-        for (int i = 0; i < n; i++) {
-            double dx = pos[3 * i] - ref2[3 * i], dy = pos[3 * i + 1] - ref2[3 * i + 1], dz = pos[3 * i + 2] - ref2[3 * i + 2];
-            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-            bad |= !(dx * dx + dy * dy + dz * dz < h2[i] * h2[i]);
+        double e1 = -INFINITY, e2 = -INFINITY;
+#define EXCESS(dx, dy, dz, hh)                                      \
+    do {                                                            \
+        MIN_IMAGE(dx, dy);                                          \
+        double e_ = sqrt(dx * dx + dy * dy + dz * dz) - (hh);       \
+        bad |= !(e_ == e_);                                         \
+        if (e_ > e2) {                                              \
+            if (e_ > e1) {                                          \
+                e2 = e1;                                            \
+                e1 = e_;                                            \
+            } else                                                  \
+                e2 = e_;                                            \
+        }                                                           \
+    } while (0)
+        for (int i = 0; i < mn; i++) {
+            if (id[i] != rid[i]) continue;
+            double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
+            EXCESS(dx, dy, dz, h[i]);
         }
-        if (bad) return 0;
-    }
-    /* Newborns' pairs, against every cell (other newborns too): by brute
-     * force for a few, else through a cell list of ref2 with bins at least
-     * rc + hfast + max h wide (many newborns in a large tissue). Either way
-     * the same pairs; their order does not matter (rows are sorted below). */
-    long nx = 0;
-    int use_bins = (long)nborn * n > 32L * 4096;
-    double hmax = 0;
-    if (use_bins) {
-        for (int c = 0; c < n; c++) hmax = h2[c] > hmax ? h2[c] : hmax;
-        use_bins = st_nlist_bins(nl, s->P, ref2, n, rc + hfast + hmax) == 0;
-    }
-    for (int k = 0; k < nborn; k++) {
-        int b = born[k], around_b[27], m = 1;
-        const double *rb = ref2 + 3 * b;
-        if (use_bins) {
-            int bb = nl->cell_bin[b];
-            m = around(nl, bb % nl->nbx, (bb / nl->nbx) % nl->nby, bb / (nl->nbx * nl->nby), 1, around_b);
-        }
-        for (int q = 0; q < m; q++) {
-            int c0 = use_bins ? nl->bin_start[around_b[q]] : 0, c1 = use_bins ? nl->bin_start[around_b[q] + 1] : n;
-            for (int cc = c0; cc < c1; cc++) {
-                int c = use_bins ? nl->bin_cells[cc] : cc;
-                if (c == b) continue;
-                double dx = ref2[3 * c] - rb[0], dy = ref2[3 * c + 1] - rb[1], dz = ref2[3 * c + 2] - rb[2];
-                dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-                dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-                double r = rc + h2[b] + h2[c];
-                if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, c)) return 0;
+        for (int p = 0; p < ncn; p++) {
+            int b = cn[p], o = src[p];
+            double dx = 0, dy = 0, dz = 0, hh = hfast;
+            if (o >= 0) {
+                dx = pos[3 * b] - ref[3 * o], dy = pos[3 * b + 1] - ref[3 * o + 1], dz = pos[3 * b + 2] - ref[3 * o + 2];
+                hh = h[o];
             }
+            EXCESS(dx, dy, dz, hh);
+        }
+#undef EXCESS
+        if (bad || !(e1 + e2 < 0)) return 0;
+    }
+    /* From here on the list is being edited: any failure leaves it invalid. */
+    nl->n = -1;
+    /* 2. Out: the pairs of every changed old cell, in old slots. */
+    long nx = 0;
+    double hmax = 0;
+    for (int a = 0; a < no; a++) hmax = h[a] > hmax ? h[a] : hmax;
+    const double R = rc + 2 * hmax;
+    int use_bins = (long)nco * no > 32L * 4096;
+    if (use_bins && st_nlist_bins(nl, s->P, ref, no, R)) return 0;
+    nl->repairs_binned += use_bins;
+    for (int q = 0; q < nco; q++) {
+        int c = co[q];
+        for (int k = nl->start[c]; k < nl->stop[c]; k++)
+            if (add_extra(nl, &nx, c, nl->nbr[k])) return 0;
+        nl->stop[c] = nl->start[c];
+    }
+    for (int q = 0; q < nco; q++) {
+        int c = co[q];
+        const double *rc3 = ref + 3 * c;
+        FOR_NEAR(nl, use_bins, c, no, {
+            if (a < c && map[a] == a) {
+                double dx = ref[3 * a] - rc3[0], dy = ref[3 * a + 1] - rc3[1], dz = ref[3 * a + 2] - rc3[2];
+                MIN_IMAGE(dx, dy);
+                if (dx * dx + dy * dy + dz * dz < R * R && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;
+            }
+        });
+    }
+    {   /* mapped to the new slots; pairs with a cell that left dropped */
+        long w2 = 0;
+        for (long e = 0; e < nx; e++) {
+            int u = map[nl->xbuf[2 * e]], v = map[nl->xbuf[2 * e + 1]];
+            if (u < 0 || v < 0) continue;
+            nl->xbuf[2 * w2] = u < v ? u : v;
+            nl->xbuf[2 * w2 + 1] = u < v ? v : u;
+            w2++;
+        }
+        nx = w2;
+    }
+    /* 3. Moved cells keep their references and allowances; newborns start
+     * here. (Through scratch: a cell may move into a slot another left.) */
+    {
+        double *tmp = nl->bpos; /* build scratch, 3 cap doubles */
+        for (int p = 0; p < ncn; p++) {
+            int o = src[p];
+            tmp[3 * p] = o >= 0 ? ref[3 * o] : pos[3 * cn[p]];
+            tmp[3 * p + 1] = o >= 0 ? ref[3 * o + 1] : pos[3 * cn[p] + 1];
+            tmp[3 * p + 2] = o >= 0 ? ref[3 * o + 2] : pos[3 * cn[p] + 2];
+        }
+        double *th = tmp + 3 * ncn;
+        for (int p = 0; p < ncn; p++) th[p] = src[p] >= 0 ? h[src[p]] : hfast;
+        for (int p = 0; p < ncn; p++) {
+            int b = cn[p];
+            memcpy(ref + 3 * b, tmp + 3 * p, 3 * sizeof(double));
+            h[b] = th[p];
+            rid[b] = id[b];
         }
     }
-    /* Count the new rows. */
-    int *cnt = nl->start2;
-    memset(cnt, 0, sizeof(int) * (size_t)(n + 1));
-    const int *st = nl->start, *nb = nl->nbr;
-    for (int a = 0; a < no; a++) {
-        int a2 = map[a];
-        if (a2 < 0) continue;
-        for (int k = st[a]; k < st[a + 1]; k++) {
-            int j2 = map[nb[k]];
-            if (j2 >= 0) cnt[a2 < j2 ? a2 : j2]++;
+    /* Rows of the new slots beyond the old ones start empty, with no room. */
+    for (int b = no; b < n; b++) nl->start[b] = nl->stop[b] = nl->lim[b] = (int)nl->len;
+    /* Newborns' pairs, against every cell (other newborns too). */
+    int nborn = 0;
+    for (int p = 0; p < ncn; p++) nborn += src[p] < 0;
+    if (nborn) {
+        double hm = 0;
+        for (int c = 0; c < n; c++) hm = h[c] > hm ? h[c] : hm;
+        int ub = (long)nborn * n > 32L * 4096;
+        if (ub && st_nlist_bins(nl, s->P, ref, n, rc + hfast + hm)) return 0;
+        nl->repairs_binned += ub && !use_bins;
+        for (int p = 0; p < ncn; p++) {
+            if (src[p] >= 0) continue;
+            int b = cn[p];
+            const double *rb = ref + 3 * b;
+            FOR_NEAR(nl, ub, b, n, {
+                if (a != b) {
+                    double dx = ref[3 * a] - rb[0], dy = ref[3 * a + 1] - rb[1], dz = ref[3 * a + 2] - rb[2];
+                    MIN_IMAGE(dx, dy);
+                    double r = rc + h[b] + h[a];
+                    if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, a)) return 0;
+                }
+            });
         }
     }
-    const int *extra = nl->xbuf;
-    for (long e = 0; e < nx; e++) cnt[extra[2 * e]]++;
-    long tot = 0;
-    for (int r = 0; r < n; r++) {
-        int c = cnt[r];
-        cnt[r] = (int)tot;
-        tot += c;
+#undef MIN_IMAGE
+    /* 4. In: by row, merged. */
+    qsort(nl->xbuf, (size_t)nx, 2 * sizeof(int), cmp_pair);
+    int *vb = nl->bin_cells; /* free here: the entries of one row */
+    for (long e = 0; e < nx;) {
+        int r = nl->xbuf[2 * e], m = 0;
+        for (; e < nx && nl->xbuf[2 * e] == r; e++)
+            if (m == 0 || vb[m - 1] != nl->xbuf[2 * e + 1]) vb[m++] = nl->xbuf[2 * e + 1];
+        if (row_merge(nl, r, vb, m)) return 0;
     }
-    cnt[n] = (int)tot;
-    if (repair_reserve(nl, tot + 8)) return 0;
-    /* Fill through a cursor per row (cell_bin is free between builds). */
-    int *dst = nl->nbr2, *cur = nl->cell_bin;
-    for (int r = 0; r < n; r++) cur[r] = cnt[r];
-    for (int a = 0; a < no; a++) {
-        int a2 = map[a];
-        if (a2 < 0) continue;
-        for (int k = st[a]; k < st[a + 1]; k++) {
-            int j2 = map[nb[k]];
-            if (j2 < 0) continue;
-            if (a2 < j2) dst[cur[a2]++] = j2;
-            else dst[cur[j2]++] = a2;
-        }
-    }
-    for (long e = 0; e < nx; e++) dst[cur[extra[2 * e]]++] = extra[2 * e + 1];
-    /* Sort rows, drop repeats (a newborn pair is found from both ends). */
-    long wr = 0;
-    for (int r = 0; r < n; r++) {
-        long b0 = cnt[r], b1 = cnt[r + 1];
-        long e = sort_row(dst, b0, b1);
-        cnt[r] = (int)wr;
-        if (wr != b0) memmove(dst + wr, dst + b0, sizeof(int) * (size_t)(e - b0));
-        wr += e - b0;
-    }
-    cnt[n] = (int)wr;
-    /* Swap in. */
-    int *t1 = nl->nbr;
-    nl->nbr = nl->nbr2;
-    nl->nbr2 = t1;
-    long t2 = nl->ecap;
-    nl->ecap = nl->ecap2;
-    nl->ecap2 = t2;
-    int *t3 = nl->start;
-    nl->start = nl->start2;
-    nl->start2 = t3;
-    double *t4 = nl->ref;
-    nl->ref = nl->ref2;
-    nl->ref2 = t4;
-    double *t5 = nl->h;
-    nl->h = nl->h2;
-    nl->h2 = t5;
-    /* The swapped-out buffers are sized by rcap, the swapped-in by cap: keep
-     * them equal. */
-    if (nl->rcap != nl->cap) {
-        nl->n = -1;
-        return 0;
-    }
-    memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
-    nl->len = wr;
+    nl->start[n] = (int)nl->len;
     nl->n = n;
     nl->repairs++;
-    nl->repairs_binned += use_bins;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     if (kernel_scratch(nl, n)) {
         nl->n = -1;

@@ -176,19 +176,25 @@ static void check_equivalence(st_sim *s, const char *what) {
     st_kernel_use_scalar(1);
     force_rebuild(s);
     opt_pairs(s, pos, G);
-    long len_s = s->nl.len;
-    int *rows_s = malloc(sizeof(int) * (size_t)(len_s + 1)), *start_s = malloc(sizeof(int) * (size_t)(n + 1));
-    memcpy(rows_s, s->nl.nbr, sizeof(int) * (size_t)len_s);
-    memcpy(start_s, s->nl.start, sizeof(int) * (size_t)(n + 1));
+    /* The rows (entries start .. stop; the free room after them is not compared). */
+    long len_s = 0;
+    int *rows_s = malloc(sizeof(int) * (size_t)(s->nl.len + 1)), *cnt_s = malloc(sizeof(int) * (size_t)(n + 1));
+    for (int i = 0; i < n; i++) {
+        cnt_s[i] = s->nl.stop[i] - s->nl.start[i];
+        memcpy(rows_s + len_s, s->nl.nbr + s->nl.start[i], sizeof(int) * (size_t)cnt_s[i]);
+        len_s += cnt_s[i];
+    }
     st_kernel_use_scalar(0);
     force_rebuild(s);
     opt_pairs(s, pos, R); /* R is recomputed below */
     CHECK(same_bits(G, R, 3 * n) && same_bits(F, R, 3 * n), "%s: scalar and vector packing: the same forces, bit for bit", what);
-    CHECK(s->nl.len == len_s && !memcmp(rows_s, s->nl.nbr, sizeof(int) * (size_t)len_s) &&
-              !memcmp(start_s, s->nl.start, sizeof(int) * (size_t)(n + 1)),
-          "%s: scalar and vector list scan: the same list (%ld entries)", what, len_s);
+    int same_list = 1;
+    for (long i = 0, at = 0; i < n; at += cnt_s[i], i++)
+        same_list &= s->nl.stop[i] - s->nl.start[i] == cnt_s[i] &&
+                     !memcmp(rows_s + at, s->nl.nbr + s->nl.start[i], sizeof(int) * (size_t)cnt_s[i]);
+    CHECK(same_list, "%s: scalar and vector list scan: the same list (%ld entries)", what, len_s);
     free(rows_s);
-    free(start_s);
+    free(cnt_s);
     ref_pairs(s, pos, R, M);
 
     /* 4. A list built at other (trial) positions, still valid or not. */
