@@ -522,6 +522,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     if (no < 0 || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
     if (no == n && st_nlist_valid(s, pos)) return 1;
     if (nl->no_repair || nl->garbage > (nl->len - nl->garbage) / 2) return 0;
+    if (st_nlist_reserve(nl, n > no ? n : no)) return 0; /* before taking pointers into the arrays */
     const long long *id = s->id;
     long long *rid = nl->ref_id;
     /* 1. Changed slots: new slots whose id is not the old one, and old ones. */
@@ -544,7 +545,6 @@ int st_nlist_update(st_sim *s, const double *pos) {
     }
     if (ncn == 0 && nco == 0) return 0; /* same cells: a cell moved too far */
     if (ncn > n / 4 + 8) return 0;      /* e.g. after the locality sort */
-    if (st_nlist_reserve(nl, n > no ? n : no)) return 0;
     int *map = nl->map; /* old slot -> new slot, -1: gone */
     for (int a = 0; a < no; a++) map[a] = a < n ? a : -1;
     for (int q = 0; q < nco; q++) map[co[q]] = -1;
