@@ -5,13 +5,14 @@
  * ST_NL_HFAST for the cells of a dividing pair (they move fast while their
  * rest length grows). The list holds, for every cell i, the cells j > i
  * whose minimum-image distance at the build was below rc + h_i + h_j, in
- * ascending order of j (CSR layout: row i is nbr[start[i] .. start[i + 1])).
+ * ascending order of j (row i is nbr[start[i] .. stop[i]), with free room up
+ * to lim[i] for the repair; rows lie in order after a build).
  * It stays valid while every cell is within h_i of its position at the build:
  * then every pair closer than rc now is in the list (triangle inequality on
  * the torus). The cells are checked to be the same cells in the same slots
  * (ids compared one by one), so sloughing, division, sorting and restores are
  * all noticed without hooks; sloughing and division are then repaired by
- * re-indexing (st_nlist_update) rather than a rebuild.
+ * editing the rows that change (st_nlist_update) rather than a rebuild.
  *
  * Determinism: the list only decides which candidate pairs are examined. The
  * force kernel skips candidates beyond the cut-off and accumulates the rest
