@@ -288,7 +288,27 @@ fail:
 
 /* ----- tiling ------------------------------------------------------------- */
 
-json_t *st_snapshot_tile(json_t *snap, int k, st_error *err) {
+/* Tile t's proliferative cells past M, not in a dividing pair, moved along
+ * their cycle by frac(t phi) of its post-M part (st_snapshot_tile). */
+static void dephase_tiles(json_t *snap, int k) {
+    json_t *c = json_object_get(snap, "cells"), *cyc = json_object_get(json_object_get(snap, "scene"), "cycle");
+    json_t *age = json_object_get(c, "age"), *g1 = json_object_get(c, "g1"), *type = json_object_get(c, "type"),
+           *sib = json_object_get(c, "sibling_index");
+    double m = json_number_value(json_object_get(cyc, "m")), sp = json_number_value(json_object_get(cyc, "s")),
+           g2 = json_number_value(json_object_get(cyc, "g2"));
+    size_t n = json_array_size(age), per = n / ((size_t)k * k);
+    if (!per || json_array_size(g1) != n || json_array_size(type) != n) return;
+    for (size_t i = 0; i < n; i++) {
+        double a = json_number_value(json_array_get(age, i)), post = json_number_value(json_array_get(g1, i)) + sp + g2;
+        if (json_integer_value(json_array_get(type, i)) != 0 || a < m || !(post > 0) ||
+            (sib && json_integer_value(json_array_get(sib, i)) >= 0))
+            continue;
+        double f = fmod(0.6180339887498949 * (double)(i / per), 1.0);
+        json_array_set_new(age, i, json_real(m + fmod(a - m + f * post, post)));
+    }
+}
+
+json_t *st_snapshot_tile(json_t *snap, int k, int dephase, st_error *err) {
     json_t *c0 = json_object_get(snap, "cells"), *ids = json_object_get(c0, "id");
     json_t *dom = json_object_get(json_object_get(snap, "scene"), "domain");
     if (!json_is_object(snap) || !json_is_array(ids) || !json_is_object(dom)) {
@@ -339,5 +359,6 @@ json_t *st_snapshot_tile(json_t *snap, int k, st_error *err) {
         json_object_set_new(c, key, dst);
     }
     json_object_set_new(out, "next_id", json_integer((long long)k * k * (maxid + 1)));
+    if (dephase && k > 1) dephase_tiles(out, k);
     return out;
 }

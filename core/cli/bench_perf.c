@@ -13,7 +13,8 @@
  *   base100  tiled 10 x 10 into a 100 x 100 CD base, 0.5 h (0.1 h).
  * Tiling copies every cell (position, type, age, G1, attachment and anchor)
  * into each tile with new unique ids; dividing pairs stay pairs within their
- * tile. The bases continue under the fill's parameters (pinned), after 4
+ * tile; the tiles' cell cycles are put out of phase (st_snapshot_tile), so a
+ * base has events in every step, as a real large tissue does. The bases continue under the fill's parameters (pinned), after 4
  * untimed warm-up steps (the neighbour list's first build), with the cells
  * in the locality sort's bin order, as after a base's first 256 steps.
  * For each case: cells, pair interactions per step (at the end), steps, wall
@@ -26,7 +27,6 @@
  * --threads N): the threaded kernel, whose cells are the same for any thread
  * count >= 2 (not the bits of threads = 1); wall seconds and the speed-up. */
 #include <malloc.h>
-#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -96,36 +96,10 @@ static int timed_run(st_sim *s, double hours, result *r) {
     return 0;
 }
 
-/* Put the tiles' cell cycles out of phase: the tiles are copies, so every
- * tile would divide (and slough) in the same steps. Tile t's proliferative
- * cells past M and not in a dividing pair move along their own cycle by a
- * fraction frac(t phi) of its post-M part (wrapping within it, so none enters
- * M or divides at once); the cells in M, and every position, are kept. A
- * large tissue then has events in every step, as a real one does. */
-static void desync(json_t *snap, int k) {
-    json_t *c = json_object_get(snap, "cells"), *cyc = json_object_get(json_object_get(snap, "scene"), "cycle");
-    json_t *age = json_object_get(c, "age"), *g1 = json_object_get(c, "g1"), *type = json_object_get(c, "type"),
-           *sib = json_object_get(c, "sibling_index");
-    double m = json_number_value(json_object_get(cyc, "m")), sp = json_number_value(json_object_get(cyc, "s")),
-           g2 = json_number_value(json_object_get(cyc, "g2"));
-    size_t n = json_array_size(age), per = n / ((size_t)k * k);
-    if (!per || !json_is_array(g1) || json_array_size(g1) != n || json_array_size(type) != n) return;
-    for (size_t i = 0; i < n; i++) {
-        double a = json_number_value(json_array_get(age, i)), post = json_number_value(json_array_get(g1, i)) + sp + g2;
-        long t = (long)(i / per);
-        if (json_integer_value(json_array_get(type, i)) != 0 || a < m || post <= 0 ||
-            (sib && json_integer_value(json_array_get(sib, i)) >= 0))
-            continue;
-        double f = fmod(0.6180339887498949 * (double)t, 1.0);
-        json_array_set_new(age, i, json_real(m + fmod(a - m + f * post, post)));
-    }
-}
-
 /* The snapshot of a filled 10 x 10 tissue, tiled k x k, ending `hours` later. */
 static json_t *tile(json_t *snap, int k, double hours, int threads) {
-    json_t *out = st_snapshot_tile(snap, k, NULL);
+    json_t *out = st_snapshot_tile(snap, k, 1, NULL); /* cycles out of phase, as in a real large tissue */
     if (!out) return NULL;
-    if (k > 1) desync(out, k);
     json_t *scene = json_object_get(out, "scene");
     json_t *par = json_object_get(scene, "parallel");
     if (par) json_object_set_new(par, "threads", json_integer(threads));

@@ -145,8 +145,12 @@ json_t *st_sim_snapshot(const st_sim *sim);
 /* A snapshot of the same tissue repeated k x k times over a base k times as
  * wide and deep (new unique ids, dividing pairs kept within their tile,
  * limits.max_cells raised): a filled tissue at scale without growing it.
- * New reference, or NULL with *err set. */
-json_t *st_snapshot_tile(json_t *snapshot, int k, st_error *err);
+ * dephase != 0: the tiles' cell cycles are put out of phase (tile t's
+ * proliferative cells past M and not in a dividing pair move along their
+ * own cycle by frac(0.618 t) of its post-M part, wrapping within it), so the
+ * base has divisions in every step like a real large tissue, not all tiles in
+ * the same steps. New reference, or NULL with *err set. */
+json_t *st_snapshot_tile(json_t *snapshot, int k, int dephase, st_error *err);
 
 /* ===== Numerics: the work-precision report ============================ */
 

@@ -69,4 +69,23 @@ check "beta on a simple {t, series} document" grep -q "least squares" "$tmp/s.tx
 "$bin" sweep paper-base --seeds 2 --set "$P" --vary nosuch.field=1,2 --quiet >/dev/null 2>"$tmp/e.err"
 check "an invalid --vary path is rejected before running" [ $? -eq 2 ]
 "$bin" beta "$tmp/nope.json" >/dev/null 2>&1; check "beta on a missing file fails" [ $? -ne 0 ]
+
+# stratum bench perf on a saved fill, two cases, a short span.
+"$bin" run paper-fill --hours 100 --snapshot-out "$tmp/fill.json" --quiet >/dev/null 2>&1
+"$bin" bench perf --json --from-snapshot "$tmp/fill.json" --case base10 --case base40 --hours 0.5 >"$tmp/p.json" 2>"$tmp/p.err"
+check "bench perf --from-snapshot --case --hours exits 0" [ $? -eq 0 ]
+check "bench perf: just the two cases, 60 steps each, 16x the cells, memory under 1 KiB/cell on the base" py "$tmp/p.json" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1])); c = {x["case"]: x for x in d["cases"]}
+a, b = c.get("base10"), c.get("base40")
+ok = sorted(c) == ["base10", "base40"] and a["steps"] == 60 and b["steps"] == 60
+ok = ok and 15 * a["cells"] <= b["cells"] <= 17 * a["cells"] and b["sim_memory_per_cell"] < 1024
+ok = ok and all(x["cell_steps_per_s"] > 0 and x["nlist_builds"] >= 1 for x in (a, b))
+# the tiles' cycles are out of phase: the base has list repairs (events) in many more steps than the 10 x 10 tissue
+ok = ok and b["nlist_repairs"] + b["nlist_builds"] > 2 * (a["nlist_repairs"] + a["nlist_builds"])
+sys.exit(0 if ok else 1)
+PY
+"$bin" bench perf --case nosuch --from-snapshot "$tmp/fill.json" >/dev/null 2>"$tmp/p2.err"
+rc=$?
+check "bench perf: an unknown case is a usage error (2) naming it" bash -c "[ $rc -eq 2 ] && grep -q nosuch '$tmp/p2.err'"
 [ $fails -eq 0 ]

@@ -255,8 +255,8 @@ static json_t *tile_snapshot(json_t *snap, int k);
 /* A tiled 40 x 40 CD tissue divides in 16 tiles at once: the repair finds
  * the many newborns' pairs through a cell list instead of by brute force;
  * the run is the same, bit for bit, as rebuilding the list after every event. */
-static void check_repair_tiled(json_t *snap150) {
-    json_t *tiled = tile_snapshot(snap150, 4);
+static void check_repair_tiled(json_t *snap150, int dephase) {
+    json_t *tiled = st_snapshot_tile(snap150, 4, dephase, NULL);
     st_sim *r[2] = {NULL, NULL};
     st_error e = {0};
     for (int k = 0; k < 2; k++) {
@@ -265,11 +265,21 @@ static void check_repair_tiled(json_t *snap150) {
         st_sim_step(r[k], 150, NULL, &e);
     }
     if (r[0] && r[1]) {
+        const char *what = dephase ? "tiled 4 x 4, cycles out of phase" : "tiled 4 x 4, tiles in phase";
         CHECK(r[0]->n == r[1]->n && same_bits(r[0]->pos, r[1]->pos, 3 * r[0]->n) &&
                   memcmp(r[0]->id, r[1]->id, sizeof(long long) * (size_t)r[0]->n) == 0,
-              "tiled 4 x 4: repaired list (%ld repairs, %ld with the cell list) and rebuilt list: identical %d cells after 150 steps",
-              r[0]->nl.repairs, r[0]->nl.repairs_binned, r[0]->n);
-        CHECK(r[0]->nl.repairs_binned > 0, "the binned newborn search was exercised (%ld times)", r[0]->nl.repairs_binned);
+              "%s: repaired list (%ld repairs, %ld with the cell list, %ld builds) and rebuilt list: identical %d cells after 150 steps",
+              what, r[0]->nl.repairs, r[0]->nl.repairs_binned, r[0]->nl.builds, r[0]->n);
+        if (!dephase) /* 16 newborns at once: through the cell list */
+            CHECK(r[0]->nl.repairs_binned > 0, "%s: the binned search was exercised (%ld times)", what, r[0]->nl.repairs_binned);
+        /* In phase, the 16 tiles divide in the same steps (~1 in 10); out of
+         * phase, in most steps. */
+        if (dephase)
+            CHECK(r[0]->nl.repairs + r[0]->nl.builds > 75, "%s: events in most of 150 steps (%ld repairs + %ld builds)", what,
+                  r[0]->nl.repairs, r[0]->nl.builds);
+        else
+            CHECK(r[0]->nl.repairs + r[0]->nl.builds < 75, "%s: events in few of 150 steps (%ld repairs + %ld builds)", what,
+                  r[0]->nl.repairs, r[0]->nl.builds);
     } else
         CHECK(0, "tiled 4 x 4 restore: %s", e.message);
     st_sim_free(r[0]);
@@ -278,7 +288,7 @@ static void check_repair_tiled(json_t *snap150) {
 }
 
 /* The snapshot of a tissue tiled k x k, as `stratum bench perf` builds it. */
-static json_t *tile_snapshot(json_t *snap, int k) { return st_snapshot_tile(snap, k, NULL); }
+static json_t *tile_snapshot(json_t *snap, int k) { return st_snapshot_tile(snap, k, 0, NULL); }
 
 static st_sim *restore_threads(json_t *snap, int threads) {
     json_t *ov = threads > 0 ? json_pack("{s:i}", "parallel.threads", threads) : NULL;
@@ -412,7 +422,8 @@ int main(void) {
         json_t *snap150 = st_sim_snapshot(s);
         st_sim_free(s);
         check_threads(snap150);
-        check_repair_tiled(snap150);
+        check_repair_tiled(snap150, 0);
+        check_repair_tiled(snap150, 1);
         json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
