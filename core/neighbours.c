@@ -73,6 +73,14 @@ size_t st_nlist_memory(const st_nlist *nl) {
  * closer by at most m_i + m_j (m: movement since the build); so the list
  * holds every pair within rc while the two largest excesses m_k - h_k sum
  * below 0 (not merely while every cell is within its own allowance). */
+/* Keep the two largest values seen: e1 >= e2. */
+static inline void top2(double e, double *e1, double *e2) {
+    if (e > *e2) {
+        *e2 = e > *e1 ? *e1 : e;
+        *e1 = e > *e1 ? e : *e1;
+    }
+}
+
 int st_nlist_valid(const st_sim *s, const double *pos) {
     const st_nlist *nl = &s->nl;
     if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
@@ -89,10 +97,7 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
         /* e != e: a NaN position forces a rebuild, whose binning clamps it,
          * and the guard rejects the step anyway. */
         bad |= (e != e) | (id[i] != rid[i]);
-        if (e > e2) {
-            e2 = e > e1 ? e1 : e;
-            e1 = e > e1 ? e : e1;
-        }
+        top2(e, &e1, &e2);
     }
     return !bad && e1 + e2 < 0;
 }
@@ -575,13 +580,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
         MIN_IMAGE(dx, dy);                                          \
         double e_ = sqrt(dx * dx + dy * dy + dz * dz) - (hh);       \
         bad |= !(e_ == e_);                                         \
-        if (e_ > e2) {                                              \
-            if (e_ > e1) {                                          \
-                e2 = e1;                                            \
-                e1 = e_;                                            \
-            } else                                                  \
-                e2 = e_;                                            \
-        }                                                           \
+        top2(e_, &e1, &e2);                                         \
     } while (0)
         for (int i = 0; i < mn; i++) {
             if (id[i] != rid[i]) continue;
