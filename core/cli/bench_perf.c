@@ -206,9 +206,16 @@ int cli_bench_perf(int argc, char **argv) {
     if (from) {
         json_error_t je;
         if (!(snap = json_load_file(from, 0, &je))) {
-            fprintf(stderr, "stratum: bench perf: --from-snapshot %s: %s (line %d)\n", from, je.text, je.line);
+            if (je.line > 0) fprintf(stderr, "stratum: bench perf: --from-snapshot %s: %s (line %d)\n", from, je.text, je.line);
+            else fprintf(stderr, "stratum: bench perf: --from-snapshot %s: %s\n", from, je.text);
             return 1;
         }
+        json_t *probe = st_snapshot_tile(snap, 1, 0, &e); /* a snapshot at all? */
+        if (!probe) {
+            json_decref(snap);
+            return cli_fail("bench perf: --from-snapshot", &e);
+        }
+        json_decref(probe);
     } else {
         json_t *scene = st_scene_preset("paper-fill");
         st_sim *s = st_sim_new(scene, -1, &e);
@@ -228,7 +235,7 @@ int cli_bench_perf(int argc, char **argv) {
                            th[q] > 1 ? "s" : "", hrs[q]);
         result keep = *r;
         if (run_base(snap, ks[q], hrs[q], th[q], r)) {
-            fprintf(stderr, "stratum: bench perf: case %s failed\n", r->name);
+            fprintf(stderr, "stratum: bench perf: case %s failed\n", keep.name);
             json_decref(snap);
             return 1;
         }

@@ -88,4 +88,9 @@ PY
 "$bin" bench perf --case nosuch --from-snapshot "$tmp/fill.json" >/dev/null 2>"$tmp/p2.err"
 rc=$?
 check "bench perf: an unknown case is a usage error (2) naming it" bash -c "[ $rc -eq 2 ] && grep -q nosuch '$tmp/p2.err'"
+"$bin" scene paper-base >"$tmp/scene.json"
+"$bin" bench perf --from-snapshot "$tmp/scene.json" --case base10 >/dev/null 2>"$tmp/p3.err"
+rc=$?
+check "bench perf: a scene given as the snapshot is refused before running, saying so" \
+  bash -c "[ $rc -ne 0 ] && grep -q 'not a Stratum snapshot' '$tmp/p3.err' && ! grep -q 'base10 (1 x 1' '$tmp/p3.err'"
 [ $fails -eq 0 ]
