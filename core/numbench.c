@@ -16,6 +16,9 @@
  * Timing: every run is repeated `repeats` times (3; 1 with quick) and the
  * median wall time is reported with the min and max (the machine is shared;
  * the runs are deterministic, and a repeat that differs is flagged). The
+ * repeats go round-robin over the rows (every row once, then every row again),
+ * so that a machine whose speed drifts over minutes slows all methods alike
+ * rather than the ones that happened to run during a slow spell. The
  * statistics sampler is off inside the timed span (stats.interval beyond its
  * end), so neither the Gershgorin bound nor the power-iteration estimate of a
  * sample is charged to a method.
@@ -50,6 +53,8 @@ typedef struct {
     double wall, wall_min, wall_max, rms, max, order;
     long evals, accepted, rejected;
     long solves, cg_iters;   /* ros2: linear solves and CG iterations (first repeat) */
+    double walls[16];        /* wall time of each repeat so far */
+    int nw;
     st_status rc;
     char msg[512];
     int n;
@@ -90,57 +95,52 @@ static int positions_by_id(const st_sim *s, double *pos) {
     return 0;
 }
 
-/* Run one configuration of the scene for hours h, `repeats` times; keeps the
- * final positions (by id) and the median, min and max wall time. */
-static st_status run_one(json_t *base, double hours, int repeats, run_t *r, st_error *err) {
+/* Repeat k of one configuration of the scene for hours h: the first keeps
+ * the counters and the final positions (by id), every one its wall time. */
+static st_status run_once(json_t *base, double hours, run_t *r, int k, st_error *err) {
     json_t *sc = json_deep_copy(base);
     set_str(sc, "integrator.method", r->method);
     set_num(sc, "integrator.dt", r->dt);
     if (r->tol > 0) set_num(sc, "integrator.tol", r->tol);
     set_num(sc, "stats.interval", 2 * hours + 1); /* no sampling inside the timed span */
     json_object_del(sc, "hours");
-    double walls[16];
-    if (repeats < 1) repeats = 1;
-    if (repeats > 16) repeats = 16;
-    int k = 0;
-    for (; k < repeats; k++) {
-        st_error e = {0};
-        st_sim *s = st_sim_new(sc, -1, &e);
-        if (!s) {
-            json_decref(sc);
-            return st_error_set(err, e.code, e.field, "bench numerics: %s", e.message);
-        }
-        double w0 = now_s();
-        st_status rc = st_sim_run_until(s, hours, &e);
-        walls[k] = now_s() - w0;
-        if (k == 0) {
-            r->rc = rc;
-            r->evals = s->nevals;
-            r->accepted = s->accepted;
-            r->rejected = s->rejected;
-            long as, np;
-            st_ros2_counters(s, &r->solves, &r->cg_iters, &as, &np);
-            snprintf(r->msg, sizeof r->msg, "%s", r->rc ? e.message : "");
-            r->n = s->n;
-            r->pos = malloc(sizeof(double) * 3 * (size_t)(s->n ? s->n : 1));
-            if (r->pos && positions_by_id(s, r->pos)) {
-                free(r->pos);
-                r->pos = NULL;
-            }
-        } else if (rc != r->rc || s->n != r->n || s->nevals != r->evals) {
-            snprintf(r->msg, sizeof r->msg, "repeat %d of %s gave a different run", k, r->method);
-            r->rc = ST_ERR_INVALID;
-        }
-        st_sim_free(s);
-        if (!r->pos) break;
-    }
+    st_error e = {0};
+    st_sim *s = st_sim_new(sc, -1, &e);
     json_decref(sc);
-    if (k < 1) k = 1;
-    qsort(walls, (size_t)k, sizeof walls[0], cmp_double);
-    r->wall = k % 2 ? walls[k / 2] : 0.5 * (walls[k / 2 - 1] + walls[k / 2]);
-    r->wall_min = walls[0];
-    r->wall_max = walls[k - 1];
+    if (!s) return st_error_set(err, e.code, e.field, "bench numerics: %s", e.message);
+    double w0 = now_s();
+    st_status rc = st_sim_run_until(s, hours, &e);
+    if (r->nw < 16) r->walls[r->nw++] = now_s() - w0;
+    if (k == 0) {
+        r->rc = rc;
+        r->evals = s->nevals;
+        r->accepted = s->accepted;
+        r->rejected = s->rejected;
+        long as, np;
+        st_ros2_counters(s, &r->solves, &r->cg_iters, &as, &np);
+        snprintf(r->msg, sizeof r->msg, "%s", r->rc ? e.message : "");
+        r->n = s->n;
+        r->pos = malloc(sizeof(double) * 3 * (size_t)(s->n ? s->n : 1));
+        if (r->pos && positions_by_id(s, r->pos)) {
+            free(r->pos);
+            r->pos = NULL;
+        }
+    } else if (rc != r->rc || s->n != r->n || s->nevals != r->evals) {
+        snprintf(r->msg, sizeof r->msg, "repeat %d of %s gave a different run", k, r->method);
+        r->rc = ST_ERR_INVALID;
+    }
+    st_sim_free(s);
     return r->pos ? ST_OK : st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+}
+
+/* The median, min and max of a row's repeats. */
+static void wall_stats(run_t *r) {
+    int k = r->nw > 0 ? r->nw : 1;
+    if (r->nw == 0) r->walls[0] = 0;
+    qsort(r->walls, (size_t)k, sizeof r->walls[0], cmp_double);
+    r->wall = k % 2 ? r->walls[k / 2] : 0.5 * (r->walls[k / 2 - 1] + r->walls[k / 2]);
+    r->wall_min = r->walls[0];
+    r->wall_max = r->walls[k - 1];
 }
 
 static void errors(run_t *r, const run_t *ref, double w, double d) {
@@ -232,8 +232,13 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
         runs[nr++] = (run_t){.method = "ros2", .dt = event_dt, .tol = tol_ros[k]};
     }
     run_t ref = {.method = "bs23", .dt = event_dt, .tol = quick ? 1e-8 : 1e-9};
-    st_status rc = run_one(scene, hours, 1, &ref, err);
-    for (int k = 0; k < nr && !rc; k++) rc = run_one(scene, hours, repeats, &runs[k], err);
+    st_status rc = run_once(scene, hours, &ref, 0, err);
+    wall_stats(&ref);
+    if (repeats < 1) repeats = 1;
+    if (repeats > 16) repeats = 16;
+    for (int k = 0; k < repeats && !rc; k++) /* round-robin: see the top of the file */
+        for (int q = 0; q < nr && !rc; q++) rc = run_once(scene, hours, &runs[q], k, err);
+    for (int q = 0; q < nr; q++) wall_stats(&runs[q]);
     if (rc) goto done;
     if (ref.rc) {
         rc = st_error_set(err, ST_ERR_UNSTABLE, "scene", "bench numerics: the reference run failed: %s", ref.msg);
