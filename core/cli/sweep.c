@@ -532,6 +532,7 @@ int cli_sweep(int argc, char **argv) {
         int pr = parse_beta_opt(a, argc, argv, &i, &bo);
         if (pr < 0) {
             fprintf(stderr, "stratum: bad value for %s\n", a);
+            json_decref(sets);
             return 2;
         }
         if (pr) continue;
@@ -540,19 +541,22 @@ int cli_sweep(int argc, char **argv) {
             nseeds = strtol(NEXT(), &e, 10);
             if (*e || nseeds < 1) {
                 fprintf(stderr, "stratum: --seeds must be a positive integer\n");
-                return 2;
+                json_decref(sets);
+            return 2;
             }
         } else if (!strcmp(a, "--first-seed")) {
             first = strtoll(NEXT(), &e, 10);
             if (*e || first < 0) {
                 fprintf(stderr, "stratum: --first-seed must be a non-negative integer\n");
-                return 2;
+                json_decref(sets);
+            return 2;
             }
         } else if (!strcmp(a, "--threads")) {
             threads = strtol(NEXT(), &e, 10);
             if (*e || threads < 1) {
                 fprintf(stderr, "stratum: --threads must be a positive integer\n");
-                return 2;
+                json_decref(sets);
+            return 2;
             }
         } else if (!strcmp(a, "--set")) json_array_append_new(sets, json_string(NEXT()));
         else if (!strcmp(a, "--vary") || !strcmp(a, "--vary-fill")) {
@@ -560,7 +564,8 @@ int cli_sweep(int argc, char **argv) {
             vary_t *v = fill ? &vfill[nvf] : &vary[nv];
             if ((fill ? nvf : nv) >= 16 || parse_vary(NEXT(), v)) {
                 fprintf(stderr, "stratum: %s wants path=v1,v2,... (at most 16 of them)\n", a);
-                return 2;
+                json_decref(sets);
+            return 2;
             }
             if (fill) nvf++;
             else nv++;
@@ -571,20 +576,24 @@ int cli_sweep(int argc, char **argv) {
         else if (!strcmp(a, "--quiet")) show = 0;
         else if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             usage_sweep(stdout);
+            json_decref(sets);
             return 0;
         } else if (a[0] == '-' && a[1] == '-') {
             fprintf(stderr, "stratum: unknown option %s\n", a);
             usage_sweep(stderr);
+            json_decref(sets);
             return 2;
         } else if (!scene_arg) scene_arg = a;
         else {
             fprintf(stderr, "stratum: unexpected argument %s\n", a);
+            json_decref(sets);
             return 2;
         }
 #undef NEXT
     }
     if (!scene_arg || nseeds < 1) {
         usage_sweep(stderr);
+        json_decref(sets);
         return 2;
     }
     for (int i = 0; i < nv; i++)
@@ -599,10 +608,17 @@ int cli_sweep(int argc, char **argv) {
     /* The base scene, validated; the release time and the protocol's end. */
     st_error err = {0};
     json_t *scene = cli_load_scene(scene_arg, &err);
-    if (!scene) return cli_fail("scene", &err);
+    if (!scene) {
+        json_decref(sets);
+        return cli_fail("scene", &err);
+    }
     size_t si;
     json_t *sv;
-    json_array_foreach(sets, si, sv) if (st_scene_set_arg(scene, json_string_value(sv), &err)) return cli_fail("--set", &err);
+    json_array_foreach(sets, si, sv) if (st_scene_set_arg(scene, json_string_value(sv), &err)) {
+        json_decref(sets);
+        json_decref(scene);
+        return cli_fail("--set", &err);
+    }
     json_decref(sets);
     json_t *fills = product(vfill, nvf), *overs = product(vary, nv);
     sweep w;
@@ -633,15 +649,21 @@ int cli_sweep(int argc, char **argv) {
         json_object_foreach(json_array_get(fills, f), k, v) st_scene_set(sc, k, v, &err);
         st_sim *p = err.code ? NULL : st_sim_new(sc, first, &err);
         json_decref(sc);
-        if (!p) return cli_fail("--vary-fill", &err);
-        for (int r = 0; r < w.R && !w.direct; r++) {
+        const char *bad = p ? NULL : "--vary-fill";
+        for (int r = 0; r < w.R && !w.direct && !bad; r++) {
             json_t *snap = st_sim_snapshot(p);
             st_sim *q = st_sim_from_snapshot(snap, json_array_get(overs, r), &err);
             json_decref(snap);
-            if (!q) return cli_fail("--vary", &err);
+            if (!q) bad = "--vary";
             st_sim_free(q);
         }
         st_sim_free(p);
+        if (bad) {
+            json_decref(scene);
+            json_decref(fills);
+            json_decref(overs);
+            return cli_fail(bad, &err);
+        }
     }
     if (snap_dir && mkdir(snap_dir, 0777) && errno != EEXIST) {
         fprintf(stderr, "stratum: cannot create %s: %s\n", snap_dir, strerror(errno));
