@@ -662,6 +662,8 @@ int cli_sweep(int argc, char **argv) {
             json_decref(scene);
             json_decref(fills);
             json_decref(overs);
+            for (int i = 0; i < nv; i++) json_decref(vary[i].values);
+            for (int i = 0; i < nvf; i++) json_decref(vfill[i].values);
             return cli_fail(bad, &err);
         }
     }
