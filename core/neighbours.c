@@ -407,7 +407,6 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         len += ST_NL_SLACK; /* room for the repair */
         nl->lim[i] = (int)len;
     }
-    start[n] = (int)len;
     nl->len = len;
     nl->garbage = 0;
     if (kernel_scratch(nl, n)) return -1;
@@ -691,7 +690,6 @@ int st_nlist_update(st_sim *s, const double *pos) {
             if (m == 0 || vb[m - 1] != nl->xbuf[2 * e + 1]) vb[m++] = nl->xbuf[2 * e + 1];
         if (row_merge(nl, r, vb, m)) return 0;
     }
-    nl->start[n] = (int)nl->len;
     nl->n = n;
     nl->repairs++;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
