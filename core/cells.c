@@ -13,12 +13,15 @@ int st_grow(void **p, size_t elem, long cap) {
     return 0;
 }
 
-/* The next capacity for `need` cells: doubling while small, 1.25x from 16384
- * cells up (the per-cell arrays are most of a large tissue's memory: the
- * budget is 1 KiB per cell, docs/performance.md). */
-int st_cells_next_cap(int cap, int need) {
-    if (cap < 64) cap = 64;
-    while (cap < need) cap = cap < 16384 ? 2 * cap : cap + cap / 4;
+/* The next capacity for `need` items, from cap: at least min; the first
+ * allocation about what is needed, then 1.5x, and 1.25x from 16384 up (the
+ * per-cell arrays and the neighbour list are most of a large tissue's memory:
+ * the budget is 1 KiB per cell, docs/performance.md). Shared by the cell
+ * arrays and the neighbour list. */
+long st_next_cap(long cap, long need, long min) {
+    if (cap == 0 && need > min) return need + need / 16;
+    if (cap < min) cap = min;
+    while (cap < need) cap += cap >= 16384 ? cap / 4 : cap / 2;
     return cap;
 }
 
@@ -51,7 +54,7 @@ static double draw_age(st_sim *s) {
 }
 
 static int add_cell(st_sim *s, double x, double y, double z, int type) {
-    if (s->n >= s->cap && st_cells_reserve(s, st_cells_next_cap(s->cap, s->n + 1))) return -1;
+    if (s->n >= s->cap && st_cells_reserve(s, (int)st_next_cap(s->cap, s->n + 1, 64))) return -1;
     int i = s->n++;
     s->pos[3 * i] = x;
     s->pos[3 * i + 1] = y;

@@ -152,8 +152,8 @@ typedef struct st_nlist {
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */
-    long repairs;            /* re-indexings after events (diagnostics) */
-    long repairs_binned;     /* of which found the newborns' pairs through a cell list (diagnostics) */
+    long repairs;            /* repairs after events (diagnostics) */
+    long repairs_binned;     /* of which searched through a cell list (diagnostics) */
     int no_repair;           /* tests: rebuild after every event instead */
     /* Repair scratch (st_nlist_update): */
     int *map;                /* cap: old slot -> new slot */
@@ -282,7 +282,7 @@ st_status st_phases_build(json_t *scene, st_phase **phases, int *n, st_error *er
 
 /* cells.c */
 st_status st_cells_reserve(st_sim *s, int cap);
-int st_cells_next_cap(int cap, int need);
+long st_next_cap(long cap, long need, long min);
 int st_grow(void **p, size_t elem, long cap);
 st_status st_cells_init(st_sim *s, json_t *cells, st_error *err);
 void st_cells_remove(st_sim *s, int i);

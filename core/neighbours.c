@@ -29,14 +29,6 @@
 #include "simd.h"
 
 
-/* The next capacity for `need` items: 1.5x, 1.25x from 65536 up (the list
- * and the per-cell arrays are most of a large tissue's memory). */
-static long next_cap(long cap, long need, long min) {
-    if (cap == 0 && need > min) return need + need / 16; /* the first build: about what it needs */
-    if (cap < min) cap = min;
-    while (cap < need) cap += cap >= 65536 ? cap / 4 : cap / 2;
-    return cap;
-}
 
 void st_nlist_free(st_nlist *nl) {
     free(nl->ref);
@@ -223,7 +215,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
 
 int st_nlist_reserve(st_nlist *nl, int n) {
     if (n + 1 <= nl->cap) return 0;
-    int cap = (int)next_cap(nl->cap, n + 1, 64);
+    int cap = (int)st_next_cap(nl->cap, n + 1, 64);
     if (st_grow((void **)&nl->ref, 3 * sizeof(double), cap) || st_grow((void **)&nl->ref_id, sizeof(long long), cap) ||
         st_grow((void **)&nl->start, sizeof(int), cap + 1) || st_grow((void **)&nl->stop, sizeof(int), cap) ||
         st_grow((void **)&nl->lim, sizeof(int), cap) || st_grow((void **)&nl->map, sizeof(int), cap) ||
@@ -387,8 +379,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
                 else hi = mid;
             }
             if (len + (e1 - lo) + 8 + ST_NL_SLACK > nl->ecap) { /* + 8: scan may write 8 beyond */
-                long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
-                cap = next_cap(cap, len + (e1 - lo) + 8 + ST_NL_SLACK, 4096);
+                long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
+                cap = st_next_cap(cap, len + (e1 - lo) + 8 + ST_NL_SLACK, 4096);
                 if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
                 nl->ecap = cap;
             }
@@ -396,8 +388,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         }
         int ne = xs[i + 1] - xs[i];
         if (len + ne + 8 + ST_NL_SLACK > nl->ecap) {
-            long cap = next_cap(nl->ecap, nl->ecap + 1, 4096);
-            cap = next_cap(cap, len + ne + 8 + ST_NL_SLACK, 4096);
+            long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
+            cap = st_next_cap(cap, len + ne + 8 + ST_NL_SLACK, 4096);
             if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
             nl->ecap = cap;
         }
@@ -476,7 +468,7 @@ static int row_merge(st_nlist *nl, int r, const int *v, int m) {
     if (c + m > nl->lim[r] - nl->start[r]) {
         long cap = c + m + ST_NL_SLACK, at = nl->len;
         if (at + cap + 8 > nl->ecap) {
-            long nc = next_cap(nl->ecap, at + cap + 8, 4096);
+            long nc = st_next_cap(nl->ecap, at + cap + 8, 4096);
             if (st_grow((void **)&nl->nbr, sizeof(int), nc)) return -1;
             nl->ecap = nc;
         }

@@ -275,7 +275,7 @@ static st_status divide(st_sim *s, st_error *err) {
     if (!ready) return ST_OK;
     if (ck_take(s)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     if (n0 + ready > s->cap) {
-        if (st_cells_reserve(s, st_cells_next_cap(s->cap, n0 + ready))) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
+        if (st_cells_reserve(s, (int)st_next_cap(s->cap, n0 + ready, 64))) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     }
     double ld = p->spring_length;
     for (int i = 0; i < n0; i++) {

@@ -115,8 +115,8 @@ const char *st_sim_phase_name(const st_sim *sim);
 long long st_sim_seed(const st_sim *sim);
 /* Number of pair interactions (d < cut-off) in the last force evaluation. */
 long st_sim_npairs(const st_sim *sim);
-/* Neighbour-list diagnostics: full rebuilds and re-indexings after events so
- * far (either may be NULL). */
+/* Neighbour-list diagnostics: full rebuilds, and repairs after events (rows
+ * edited in place), so far (either may be NULL). */
 void st_sim_nlist_counts(const st_sim *sim, long *builds, long *repairs);
 /* Re-order the cells by cell-list bin now, as the periodic locality sort does
  * every 256 steps (for a tissue built out of order, e.g. tiled). The array
