@@ -14,9 +14,10 @@
  * Tiling copies every cell (position, type, age, G1, attachment and anchor)
  * into each tile with new unique ids; dividing pairs stay pairs within their
  * tile; the tiles' cell cycles are put out of phase (st_snapshot_tile), so a
- * base has events in every step, as a real large tissue does. The bases continue under the fill's parameters (pinned), after 4
- * untimed warm-up steps (the neighbour list's first build), with the cells
- * in the locality sort's bin order, as after a base's first 256 steps.
+ * base has events in every step, as a real large tissue does. The bases
+ * continue under the fill's parameters (pinned), after 4 untimed warm-up
+ * steps (the neighbour list's first build), with the cells in the locality
+ * sort's bin order, as after a base's first 256 steps.
  * For each case: cells, pair interactions per step (at the end), steps, wall
  * seconds (and CPU seconds: the machine may be shared), wall seconds per
  * simulated day, cell-steps per wall and per CPU second, and memory:
@@ -157,14 +158,38 @@ int cli_bench_perf(int argc, char **argv) {
     double hours_set = 0; /* --hours: every base runs this long */
     const char *from = NULL, *want[8];
     for (int i = 0; i < argc; i++) {
-        if (!strcmp(argv[i], "--json")) json = 1;
-        else if (!strcmp(argv[i], "--quick")) quick = 1;
-        else if (!strcmp(argv[i], "--from-snapshot") && i + 1 < argc) from = argv[++i];
-        else if (!strcmp(argv[i], "--hours") && i + 1 < argc && atof(argv[i + 1]) > 0) hours_set = atof(argv[++i]);
-        else if (!strcmp(argv[i], "--case") && i + 1 < argc && ncase < 8) want[ncase++] = argv[++i];
-        else if (!strcmp(argv[i], "--threads") && i + 1 < argc && atoi(argv[i + 1]) >= 1 && atoi(argv[i + 1]) <= 64)
-            threads = atoi(argv[++i]);
-        else {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        char *end = NULL;
+        int takes = !strcmp(a, "--from-snapshot") || !strcmp(a, "--hours") || !strcmp(a, "--case") || !strcmp(a, "--threads");
+        if (takes && !v) {
+            fprintf(stderr, "stratum: bench perf: %s needs a value\n", a);
+            return 2;
+        }
+        if (!strcmp(a, "--json")) json = 1;
+        else if (!strcmp(a, "--quick")) quick = 1;
+        else if (!strcmp(a, "--from-snapshot")) from = argv[++i];
+        else if (!strcmp(a, "--hours")) {
+            hours_set = strtod(v, &end);
+            if (*end || !(hours_set > 0 && hours_set <= 1e4)) {
+                fprintf(stderr, "stratum: bench perf: --hours must be a number in (0, 1e4], got '%s'\n", v);
+                return 2;
+            }
+            i++;
+        } else if (!strcmp(a, "--case")) {
+            if (ncase == 8) {
+                fprintf(stderr, "stratum: bench perf: at most 8 --case\n");
+                return 2;
+            }
+            want[ncase++] = argv[++i];
+        } else if (!strcmp(a, "--threads")) {
+            long t = strtol(v, &end, 10);
+            if (*end || t < 1 || t > 64) {
+                fprintf(stderr, "stratum: bench perf: --threads must be an integer in [1, 64], got '%s'\n", v);
+                return 2;
+            }
+            threads = (int)t;
+            i++;
+        } else {
             fprintf(stderr, "stratum: bench perf [--json] [--quick] [--threads N] [--case NAME]... [--from-snapshot FILE] [--hours H]\n");
             return 2;
         }

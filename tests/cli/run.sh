@@ -88,6 +88,10 @@ PY
 "$bin" bench perf --case nosuch --from-snapshot "$tmp/fill.json" >/dev/null 2>"$tmp/p2.err"
 rc=$?
 check "bench perf: an unknown case is a usage error (2) naming it" bash -c "[ $rc -eq 2 ] && grep -q nosuch '$tmp/p2.err'"
+"$bin" bench perf --hours abc >/dev/null 2>"$tmp/p4.err"
+rc=$?
+check "bench perf: a bad --hours is a usage error (2) naming the option and the value" \
+  bash -c "[ $rc -eq 2 ] && grep -q -- \"--hours must be a number.*'abc'\" '$tmp/p4.err'"
 "$bin" scene paper-base >"$tmp/scene.json"
 "$bin" bench perf --from-snapshot "$tmp/scene.json" --case base10 >/dev/null 2>"$tmp/p3.err"
 rc=$?
