@@ -94,29 +94,34 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
     return !bad && e1 + e2 < 0;
 }
 
-/* Distinct bins within `reach` bins of (bx, by, bz), the own bin included
- * (periodic x, y), in ascending order of bin index. */
-static int around(const st_nlist *nl, int bx, int by, int bz, int reach, int *out) {
+/* The distinct bin coordinates c - reach .. c + reach on an axis of nb bins
+ * (periodic, or clipped to [0, nb)), ascending; returns how many. */
+static int axis_bins(int c, int nb, int reach, int periodic, int *v) {
     int m = 0;
-    for (int dz = -reach; dz <= reach; dz++) {
-        int z = bz + dz;
-        if (z < 0 || z >= nl->nbz) continue;
-        for (int dy = -reach; dy <= reach; dy++) {
-            int y = ((by + dy) % nl->nby + nl->nby) % nl->nby;
-            for (int dx = -reach; dx <= reach; dx++) {
-                int x = ((bx + dx) % nl->nbx + nl->nbx) % nl->nbx;
-                int b = (z * nl->nby + y) * nl->nbx + x, dup = 0;
-                for (int k = 0; k < m; k++) dup |= out[k] == b;
-                if (dup) continue;
-                int q = m++;
-                while (q > 0 && out[q - 1] > b) {
-                    out[q] = out[q - 1];
-                    q--;
-                }
-                out[q] = b;
-            }
-        }
+    for (int k = -reach; k <= reach; k++) {
+        int u = c + k;
+        if (periodic) u = (u % nb + nb) % nb;
+        else if (u < 0 || u >= nb) continue;
+        int dup = 0;
+        for (int q = 0; q < m; q++) dup |= v[q] == u;
+        if (dup) continue;
+        int q = m++;
+        for (; q > 0 && v[q - 1] > u; q--) v[q] = v[q - 1];
+        v[q] = u;
     }
+    return m;
+}
+
+/* Distinct bins within `reach` bins of (bx, by, bz), the own bin included
+ * (periodic x, y), in ascending order of bin index (z, then y, then x
+ * ascending gives it). */
+static int around(const st_nlist *nl, int bx, int by, int bz, int reach, int *out) {
+    int xs[5], ys[5], zs[5]; /* reach <= 2 */
+    int mx = axis_bins(bx, nl->nbx, reach, 1, xs), my = axis_bins(by, nl->nby, reach, 1, ys),
+        mz = axis_bins(bz, nl->nbz, reach, 0, zs), m = 0;
+    for (int c = 0; c < mz; c++)
+        for (int b = 0; b < my; b++)
+            for (int a = 0; a < mx; a++) out[m++] = (zs[c] * nl->nby + ys[b]) * nl->nbx + xs[a];
     return m;
 }
 
@@ -135,7 +140,10 @@ static int add_extra(st_nlist *nl, long *nx, int u, int v) {
 
 /* Sort row [b0, b1) of a and drop repeats; returns the new end. */
 static long sort_row(int *a, long b0, long b1) {
-    for (long q = b0 + 1; q < b1; q++) {
+    long q0 = b0 + 1;
+    while (q0 < b1 && a[q0 - 1] < a[q0]) q0++; /* mostly the whole row (sort.c) */
+    if (q0 >= b1) return b1;
+    for (long q = q0; q < b1; q++) {
         int v = a[q];
         long r = q;
         while (r > b0 && a[r - 1] > v) {
@@ -281,6 +289,27 @@ static scan_fn scan;
 
 void st_nlist_use_scalar(int on) { scan = on ? scan_scalar : scan_pick(); }
 
+/* The first of bc[e0 .. e1) above i (bin_cells is ascending within a bin). */
+static inline int first_after(const int *bc, int e0, int e1, int i) {
+    int lo = e0, hi = bc[e0] > i ? e0 : e1;
+    while (lo < hi) {
+        int mid = (lo + hi) >> 1;
+        if (bc[mid] <= i) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo;
+}
+
+/* Room for `need` entries in nbr (and the 8 a scan may write beyond, and a
+ * row's slack). -1: out of memory. */
+static int grow_entries(st_nlist *nl, long need) {
+    long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
+    cap = st_next_cap(cap, need + 8 + ST_NL_SLACK, 4096);
+    if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
+    nl->ecap = cap;
+    return 0;
+}
+
 /* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
  * invalid and the caller falls back to the plain cell list). Allocates only
  * when the population or the number of pairs outgrows the arrays. Fastest
@@ -368,33 +397,22 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             last_b = b;
         }
         double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
+        int sorted = 1; /* so far: then sort_row has nothing to do */
         for (int k = 0; k < m; k++) {
             int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
             if (e0 == e1 || bc[e1 - 1] <= i) continue;
-            /* bin_cells is ascending within a bin: skip to the first j > i. */
-            int lo = e0, hi = e1;
-            while (lo < hi) {
-                int mid = (lo + hi) >> 1;
-                if (bc[mid] <= i) lo = mid + 1;
-                else hi = mid;
-            }
-            if (len + (e1 - lo) + 8 + ST_NL_SLACK > nl->ecap) { /* + 8: scan may write 8 beyond */
-                long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
-                cap = st_next_cap(cap, len + (e1 - lo) + 8 + ST_NL_SLACK, 4096);
-                if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
-                nl->ecap = cap;
-            }
+            int lo = first_after(bc, e0, e1, i);
+            if (len + (e1 - lo) + 8 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + (e1 - lo))) return -1;
+            long l0 = len;
             len += scan(bpx, bpy, bpz, bc, lo, e1, xi, yi, zi, geo, nl->nbr + len);
+            /* A bin's cells come ascending: the row stays sorted while each
+             * bin's first follows the previous bin's last (branch-free). */
+            sorted &= (len == l0) | (l0 == start[i]) | (nl->nbr[l0 - (l0 > 0)] < nl->nbr[l0]);
         }
         int ne = xs[i + 1] - xs[i];
-        if (len + ne + 8 + ST_NL_SLACK > nl->ecap) {
-            long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
-            cap = st_next_cap(cap, len + ne + 8 + ST_NL_SLACK, 4096);
-            if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
-            nl->ecap = cap;
-        }
+        if (len + ne + 8 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
         for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
-        len = sort_row(nl->nbr, start[i], len);
+        if (!sorted || ne || 0) len = sort_row(nl->nbr, start[i], len);
         nl->stop[i] = (int)len;
         len += ST_NL_SLACK; /* room for the repair */
         nl->lim[i] = (int)len;
