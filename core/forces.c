@@ -239,7 +239,7 @@ static void ctx_init(const st_sim *s, pctx *c) {
  * arithmetic and fma(), so the compiler vectorises the kernel loops around
  * them (no -ffast-math; fma() is one instruction in the x86-64-v3/v4 clones,
  * a libm call, as exact and slower, in the baseline one). Both are within
- * ~1 ulp of glibc's (tests/unit/test_perf_equiv.c checks 1e-15 relative over
+ * ~1 ulp of glibc's (tests/unit/test_perf_equiv.c checks 4e-16 relative over
  * their ranges); the results depend only on IEEE double arithmetic with a
  * correctly rounded fma, hence are the same for every build that compiles
  * this file with -ffp-contract=off. */
@@ -266,14 +266,19 @@ static inline double fast_exp(double x) {
     double t = fma(xc, 1.4426950408889634074, SHIFTER);
     double kf = t - SHIFTER;
     double r = fma(-kf, LN2_LO, fma(-kf, LN2_HI, xc)); /* |r| <= 0.3466 */
-    /* Taylor to r^13 (truncation < 4e-18), by Estrin's scheme: a short
-     * dependency chain, so the vectorised loop is not latency bound. */
+    /* 1 + r + r^2 q(r), q of degree 9 the Chebyshev fit of (e^r - 1 - r)/r^2
+     * on |r| <= 0.3466 (mpmath chebyfit; relative error of the polynomial
+     * 1.6e-17, the rounding of the evaluation dominates, as with the
+     * degree-13 Taylor polynomial this replaces), by Estrin's scheme: a
+     * short dependency chain, so the vectorised loop is not latency bound. */
     double r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
-    double a0 = 1.0 + r, a1 = fma(r, 1.0 / 6.0, 0.5), a2 = fma(r, 1.0 / 120.0, 1.0 / 24.0),
-           a3 = fma(r, 1.0 / 5040.0, 1.0 / 720.0), a4 = fma(r, 1.0 / 362880.0, 1.0 / 40320.0),
-           a5 = fma(r, 1.0 / 39916800.0, 1.0 / 3628800.0), a6 = fma(r, 1.0 / 6227020800.0, 1.0 / 479001600.0);
+    double a0 = 1.0 + r, a1 = fma(r, 0.16666666666666669, 0.5000000000000001),
+           a2 = fma(r, 0.008333333333330063, 0.041666666666624136),
+           a3 = fma(r, 0.00019841269863050506, 0.001388888891720967),
+           a4 = fma(r, 2.7557268464831627e-06, 2.4801521302241082e-05),
+           a5 = fma(r, 2.510038319586702e-08, 2.7620085455018414e-07);
     double b0 = fma(r2, a1, a0), b1 = fma(r2, a3, a2), b2 = fma(r2, a5, a4);
-    double p = fma(r8, fma(r4, a6, b2), fma(r4, b1, b0));
+    double p = fma(r8, b2, fma(r4, b1, b0));
     /* 2^k from the low bits of t: k = bits(t) - bits(SHIFTER). */
     uint64_t k = d_to_bits(t) - 0x4338000000000000ULL;
     double sc = bits_to_d((k + 1023) << 52);
@@ -299,6 +304,9 @@ static inline double fast_log(double x) {
     double R = t2 + t1;
     return dk * LN2_HI - ((hfsq - fma(sd, hfsq + R, dk * LN2_LO)) - f);
 }
+
+double st_kernel_exp(double x) { return fast_exp(x); }
+double st_kernel_log(double x) { return fast_log(x); }
 
 /* ----- the pair kernel over the Verlet list: its parameters -------------- */
 

@@ -293,6 +293,9 @@ double st_cycle_length(const st_params *p, double g1);
  * 1), or the best for this CPU (on = 0; also what STRATUM_NO_AVX512 unset
  * gives). Both give the same bits. Not thread-safe: call before stepping. */
 void st_kernel_use_scalar(int on);
+/* forces.c: the force kernel's exp and log (tests: their accuracy against libm). */
+double st_kernel_exp(double x);
+double st_kernel_log(double x);
 void st_nlist_use_scalar(int on);
 int st_nlist_build(st_sim *s, const double *pos, double skin);
 int st_nlist_valid(const st_sim *s, const double *pos);

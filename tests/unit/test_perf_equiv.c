@@ -380,7 +380,33 @@ static void check_threads(json_t *snap150) {
     json_decref(tiled);
 }
 
+/* The kernel's exp and log against libm's over the ranges the laws use
+ * (exp: the adhesion's -gamma b^2, down to the -708 floor; log: the repulsion's
+ * 1 + s, and every scale), from a fixed pseudo-random sequence. */
+static void check_exp_log(void) {
+    double we = 0, wl = 0, xe = 0, xl = 0;
+    unsigned long long st = 88172645463325252ULL;
+    for (long k = 0; k < 2000000; k++) {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        double u = (double)(st >> 11) * 0x1p-53;
+        double x = k % 2 ? -708 + 1417 * u : -60 * u;
+        double e = fabs(st_kernel_exp(x) - exp(x)) / exp(x);
+        if (e > we) we = e, xe = x;
+        double y = k % 2 ? exp(-700 + 1400 * u) : 1e-3 + 3 * u;
+        double l = fabs(st_kernel_log(y) - log(y)) / fmax(fabs(log(y)), 1e-300);
+        if (l > wl) wl = l, xl = y;
+    }
+    CHECK(we <= 6e-16, "kernel exp within 3 ulp of libm on [-708, 709] (worst %.2e relative, at %.17g)", we, xe);
+    CHECK(wl <= 3e-16, "kernel log within 1.5 ulp of libm on [1e-304, 1e304] (worst %.2e relative, at %.17g)", wl, xl);
+    CHECK(st_kernel_exp(0) == 1 && st_kernel_log(1) == 0, "kernel exp(0) = 1 and log(1) = 0 exactly");
+    CHECK(st_kernel_exp(-709) == 0 && st_kernel_exp(-1e300) == 0, "kernel exp: 0 below -708");
+    CHECK(isnan(st_kernel_exp(NAN)), "kernel exp: NaN in, NaN out (log is only called for 0 < x: NaN separations drop out in the packing)");
+}
+
 int main(void) {
+    check_exp_log();
     /* A hand-built dense random packing, overlaps included. */
     st_sim *s = dense_packing(1500, 10.0, 12.0, 12345);
     CHECK(s != NULL, "dense packing built");
