@@ -403,7 +403,7 @@ static void law_adh(long m, double *restrict X, double *restrict Y, double *rest
 static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict stop,
                         const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
                         plist *R, plist *A, double *restrict G, long K) {
-    const double w = P->w, d = P->d, hw = P->hw, hd = P->hd, rc2 = P->rc2;
+    const double w = P->w, d = P->d, iw = 1.0 / w, id = 1.0 / d, rc2 = P->rc2;
     long nr = 0, na = 0;
     R->rb[0] = A->rb[0] = 0;
     for (int i = i0; i < i1; i++) {
@@ -413,8 +413,8 @@ static void pack_scalar(const double *restrict pos, const int *restrict start, c
             const int j = nbr[k];
             const double *pj = pos + 3 * j;
             double dx = pj[0] - xi, dy = pj[1] - yi, dz = pj[2] - zi;
-            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+            dx = st_min_image(dx, w, iw);
+            dy = st_min_image(dy, d, id);
             double d2 = dx * dx + dy * dy + dz * dz;
             int ok = j != sj, r = ok & (d2 < 1.0), a = ok & (d2 >= 1.0) & (d2 < rc2);
             R->x[nr] = dx, R->y[nr] = dy, R->z[nr] = dz, R->j[nr] = j;

@@ -237,19 +237,19 @@ int st_nlist_reserve(st_nlist *nl, int n) {
 
 /* The cells bc[lo .. e1) (bin order; positions bx, by, bz) within rl of
  * (xi, yi, zi), appended to out in that order; returns how many. geo: w, d,
- * w/2, d/2, rl^2. May write 8 entries beyond the count (the caller keeps room). */
+ * 1/w, 1/d, rl^2. May write 8 entries beyond the count (the caller keeps room). */
 typedef long (*scan_fn)(const double *, const double *, const double *, const int *, int, int, double, double, double,
                         const double *, int *);
 
 static long scan_scalar(const double *restrict bx, const double *restrict by, const double *restrict bz,
                         const int *restrict bc, int lo, int e1, double xi, double yi, double zi,
                         const double *restrict geo, int *restrict out) {
-    const double w = geo[0], d = geo[1], hw = geo[2], hd = geo[3], rl2 = geo[4];
+    const double w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rl2 = geo[4];
     long len = 0;
     for (int jj = lo; jj < e1; jj++) {
         double dx = bx[jj] - xi, dy = by[jj] - yi, dz = bz[jj] - zi;
-        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+        dx = st_min_image(dx, w, iw);
+        dy = st_min_image(dy, d, id);
         out[len] = bc[jj]; /* branch-free append */
         len += dx * dx + dy * dy + dz * dz < rl2;
     }
@@ -262,7 +262,7 @@ static long scan_scalar(const double *restrict bx, const double *restrict by, co
 ST_AVX512 static long scan_avx512(const double *restrict bx, const double *restrict by, const double *restrict bz,
                                   const int *restrict bc, int lo, int e1, double xi, double yi, double zi,
                                   const double *restrict geo, int *restrict out) {
-    const st_box8 box = st_box8_set(geo[0], geo[1]);
+    const st_box8 box = {_mm512_set1_pd(geo[0]), _mm512_set1_pd(geo[1]), _mm512_set1_pd(geo[2]), _mm512_set1_pd(geo[3])};
     const __m512d rl2 = _mm512_set1_pd(geo[4]), vx = _mm512_set1_pd(xi), vy = _mm512_set1_pd(yi),
                   vz = _mm512_set1_pd(zi);
     long len = 0;
@@ -347,7 +347,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         bpy[jj] = q[1];
         bpz[jj] = q[2];
     }
-    const double geo[5] = {w, d, hw, hd, rl2};
+    const double geo[5] = {w, d, 1.0 / w, 1.0 / d, rl2};
     if (!scan) scan = scan_pick(); /* the same function every time: a benign race */
 
     /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast

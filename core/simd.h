@@ -7,6 +7,12 @@
 
 #include <stdlib.h>
 
+/* The minimum image of a difference on a period w (iw = 1 / w): dx - w k,
+ * k = dx / w rounded to the nearest integer (ties to even), as two roundings
+ * (w k is exact for the |k| <= 2 that occur). The scalar twin of the lanes
+ * of st_sep8; branch-free, no masks. */
+static inline double st_min_image(double dx, double w, double iw) { return dx - __builtin_rint(dx * iw) * w; }
+
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
 #include <immintrin.h>
 #define ST_HAVE_AVX512 1
@@ -19,29 +25,25 @@ static inline int st_avx512_usable(void) {
 
 /* The periodic box, broadcast: w, d and the half widths (both signs). */
 typedef struct {
-    __m512d w, d, hw, mhw, hd, mhd;
+    __m512d w, d, iw, id;
 } st_box8;
 
 ST_AVX512 static inline st_box8 st_box8_set(double w, double d) {
-    st_box8 b = {_mm512_set1_pd(w), _mm512_set1_pd(d), _mm512_set1_pd(0.5 * w),
-                 _mm512_set1_pd(-0.5 * w), _mm512_set1_pd(0.5 * d), _mm512_set1_pd(-0.5 * d)};
+    st_box8 b = {_mm512_set1_pd(w), _mm512_set1_pd(d), _mm512_set1_pd(1.0 / w), _mm512_set1_pd(1.0 / d)};
     return b;
 }
 
 /* Lanes `live` of (x, y, z) - (xi, yi, zi), minimum image in x and y (as
- * dx > w/2 ? dx - w : dx < -w/2 ? dx + w : dx), into *dx, *dy, *dz; returns
- * d^2 = (dx dx + dy dy) + dz dz. Dead lanes read nothing and hold 0 - r_i. */
+ * st_min_image), into *dx, *dy, *dz; returns d^2 = (dx dx + dy dy) + dz dz.
+ * Dead lanes read nothing and hold 0 - r_i. */
 ST_AVX512 static inline __m512d st_sep8(__mmask8 live, const double *x, const double *y, const double *z, __m512d xi,
                                         __m512d yi, __m512d zi, const st_box8 *b, __m512d *dx_, __m512d *dy_,
                                         __m512d *dz_) {
     __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, x), xi), dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, y), yi),
             dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, z), zi);
-    __mmask8 gx = _mm512_cmp_pd_mask(dx, b->hw, _CMP_GT_OQ), lx = _mm512_cmp_pd_mask(dx, b->mhw, _CMP_LT_OQ);
-    dx = _mm512_mask_sub_pd(dx, gx, dx, b->w);
-    dx = _mm512_mask_add_pd(dx, lx, dx, b->w);
-    __mmask8 gy = _mm512_cmp_pd_mask(dy, b->hd, _CMP_GT_OQ), ly = _mm512_cmp_pd_mask(dy, b->mhd, _CMP_LT_OQ);
-    dy = _mm512_mask_sub_pd(dy, gy, dy, b->d);
-    dy = _mm512_mask_add_pd(dy, ly, dy, b->d);
+    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
+    dx = _mm512_sub_pd(dx, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dx, b->iw), near), b->w));
+    dy = _mm512_sub_pd(dy, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dy, b->id), near), b->d));
     *dx_ = dx;
     *dy_ = dy;
     *dz_ = dz;

@@ -8,6 +8,7 @@
 
 #include "check.h"
 #include "internal.h"
+#include "simd.h"
 
 /* ----- the reference: every unordered pair, libm, MODEL.md as written ----- */
 
@@ -405,8 +406,20 @@ static void check_exp_log(void) {
     CHECK(isnan(st_kernel_exp(NAN)), "kernel exp: NaN in, NaN out (log is only called for 0 < x: NaN separations drop out in the packing)");
 }
 
+/* The kernel's minimum image (simd.h): the nearest image, ties kept. */
+static void check_min_image(void) {
+    const double w = 10, iw = 1 / w;
+    CHECK(st_min_image(4.9, w, iw) == 4.9 && st_min_image(-4.9, w, iw) == -4.9, "min image: |dx| < w/2 unchanged");
+    CHECK(st_min_image(5.0, w, iw) == 5.0 && st_min_image(-5.0, w, iw) == -5.0, "min image: |dx| = w/2 kept (ties to even)");
+    CHECK(fabs(st_min_image(5.1, w, iw) + 4.9) < 1e-15 && fabs(st_min_image(-7.0, w, iw) - 3.0) < 1e-15,
+          "min image: beyond w/2, one period off");
+    CHECK(fabs(st_min_image(16.0, w, iw) + 4.0) < 1e-15 && fabs(st_min_image(-23.0, w, iw) + 3.0) < 1e-15,
+          "min image: two periods out, the nearest image (%g, %g)", st_min_image(16.0, w, iw), st_min_image(-23.0, w, iw));
+}
+
 int main(void) {
     check_exp_log();
+    check_min_image();
     /* A hand-built dense random packing, overlaps included. */
     st_sim *s = dense_packing(1500, 10.0, 12.0, 12345);
     CHECK(s != NULL, "dense packing built");
