@@ -59,15 +59,17 @@ check: $(B)/libstratum.a
 clean:
 	rm -rf $(B)
 
-# Performance (docs/performance.md): the force kernel is vectorised by the
-# compiler. These flags change no result bit: -fno-math-errno and
-# -fno-trapping-math only let it if-convert and vectorise sqrt, division and
-# selects (errno and FP exception flags are never read); -ffp-contract=off
-# keeps a*b+c two roundings on every -march, so an x86-64-v2 and a v3 build of
-# forces.c give the same forces. KERNEL_ARCH picks the vector width.
+# Performance (docs/performance.md): the force kernel, the list's passes and
+# the step's guard are vectorised by the compiler. These flags change no
+# result bit: -fno-math-errno and -fno-trapping-math only let it if-convert
+# and vectorise sqrt, division, compares and selects (errno and FP exception
+# flags are never read); -ffp-contract=off keeps a*b+c two roundings on every
+# -march, so an x86-64-v2 and a v3 build give the same forces. KERNEL_ARCH
+# picks the vector width.
 KERNEL_ARCH  ?=
 KERNEL_FLAGS ?= -fno-math-errno -fno-trapping-math -ffp-contract=off $(KERNEL_ARCH)
-$(B)/core/forces.o: core/forces.c $(wildcard include/stratum/*.h core/*.h)
+KERNEL_OBJ   := $(B)/core/forces.o $(B)/core/neighbours.o $(B)/core/sim.o
+$(KERNEL_OBJ): $(B)/core/%.o: core/%.c $(wildcard include/stratum/*.h core/*.h)
 	@mkdir -p $(dir $@)
 	$(CC) $(CPPFLAGS) $(CFLAGS) $(KERNEL_FLAGS) -c -o $@ $<
 

@@ -73,25 +73,90 @@ static inline void top2(double e, double *e1, double *e2) {
     }
 }
 
-int st_nlist_valid(const st_sim *s, const double *pos) {
-    const st_nlist *nl = &s->nl;
-    if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
-    double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d;
-    const double *ref = nl->ref, *h = nl->h;
-    const long long *rid = nl->ref_id, *id = s->id;
-    int n = s->n, bad = 0;
-    double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses */
-    for (int i = 0; i < n; i++) {
+/* Pass 1 of the validity test over cells [i0, n): the largest excess; *bad
+ * when a position is NaN or a slot holds another cell than at the build. */
+static double excess_max(const double *pos, const double *ref, const double *h, const long long *id,
+                         const long long *rid, int i0, int n, double w, double d, int *bad) {
+    const double iw = 1.0 / w, id_ = 1.0 / d;
+    double e1 = -INFINITY;
+    int b = 0;
+    for (int i = i0; i < n; i++) {
         double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
-        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+        dx = st_min_image(dx, w, iw);
+        dy = st_min_image(dy, d, id_);
         double e = sqrt(dx * dx + dy * dy + dz * dz) - h[i];
         /* e != e: a NaN position forces a rebuild, whose binning clamps it,
          * and the guard rejects the step anyway. */
-        bad |= (e != e) | (id[i] != rid[i]);
-        top2(e, &e1, &e2);
+        b |= (e != e) | (id[i] != rid[i]);
+        e1 = e > e1 ? e : e1;
     }
-    return !bad && e1 + e2 < 0;
+    *bad |= b;
+    return e1;
+}
+
+#if ST_HAVE_AVX512
+/* excess_max, 8 cells at a time (their 24 coordinates deinterleaved by
+ * permutes), the tail by excess_max: the same excesses, so the same maximum. */
+ST_AVX512 static double excess_max_avx512(const double *pos, const double *ref, const double *h, const long long *id,
+                                          const long long *rid, int n, double w, double d, int *bad) {
+    const st_box8 box = st_box8_set(w, d);
+    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
+    const __m512i ix1 = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), ix2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
+                  iy1 = _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), iy2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
+                  iz1 = _mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0), iz2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 9, 12, 15);
+    __m512d m = _mm512_set1_pd(-INFINITY);
+    __mmask8 b = 0;
+    int i = 0;
+    for (; i + 8 <= n; i += 8) {
+        const double *p = pos + 3 * i, *r = ref + 3 * i;
+        __m512d a0 = _mm512_sub_pd(_mm512_loadu_pd(p), _mm512_loadu_pd(r)),
+                a1 = _mm512_sub_pd(_mm512_loadu_pd(p + 8), _mm512_loadu_pd(r + 8)),
+                a2 = _mm512_sub_pd(_mm512_loadu_pd(p + 16), _mm512_loadu_pd(r + 16));
+        __m512d dx = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a0, ix1, a1), ix2, a2),
+                dy = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a0, iy1, a1), iy2, a2),
+                dz = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a0, iz1, a1), iz2, a2);
+        dx = _mm512_sub_pd(dx, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dx, box.iw), near), box.w));
+        dy = _mm512_sub_pd(dy, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dy, box.id), near), box.d));
+        __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+        __m512d e = _mm512_sub_pd(_mm512_sqrt_pd(d2), _mm512_loadu_pd(h + i));
+        b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) |
+             _mm512_cmpneq_epi64_mask(_mm512_loadu_si512(id + i), _mm512_loadu_si512(rid + i));
+        m = _mm512_max_pd(e, m);
+    }
+    double e1 = _mm512_reduce_max_pd(m), et = excess_max(pos, ref, h, id, rid, i, n, w, d, bad);
+    *bad |= b != 0;
+    return et > e1 ? et : e1;
+}
+#endif
+
+int st_nlist_valid(const st_sim *s, const double *pos) {
+    const st_nlist *nl = &s->nl;
+    if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
+    double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d;
+    const double *ref = nl->ref, *h = nl->h;
+    const long long *rid = nl->ref_id, *id = s->id;
+    int n = s->n, bad = 0;
+    /* Pass 1 (vectorised): the largest excess; every cell within its own
+     * allowance (the common case) is enough. */
+#if ST_HAVE_AVX512
+    static int vec = -1; /* the same value every time: a benign race */
+    if (vec < 0) vec = st_avx512_usable();
+    double e1 = vec ? excess_max_avx512(pos, ref, h, id, rid, n, w, d, &bad)
+                    : excess_max(pos, ref, h, id, rid, 0, n, w, d, &bad);
+#else
+    double e1 = excess_max(pos, ref, h, id, rid, 0, n, w, d, &bad);
+#endif
+    if (bad) return 0;
+    if (e1 < 0) return 1;
+    /* Pass 2: the two largest. */
+    double t1 = -INFINITY, t2 = -INFINITY;
+    for (int i = 0; i < n; i++) {
+        double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
+        dx = st_min_image(dx, w, iw);
+        dy = st_min_image(dy, d, id_);
+        top2(sqrt(dx * dx + dy * dy + dz * dz) - h[i], &t1, &t2);
+    }
+    return t1 + t2 < 0;
 }
 
 /* The distinct bin coordinates c - reach .. c + reach on an axis of nb bins

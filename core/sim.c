@@ -367,7 +367,14 @@ static void project_membrane(st_sim *s) {
 /* The guard: every proposed position finite, no displacement over the limit. */
 static st_status guard(st_sim *s, double dt, st_error *err) {
     double lim2 = s->P->movement_threshold * s->P->movement_threshold, worst = 0;
-    int wi = -1;
+    int wi = -1, bad = 0;
+    /* The common case in one vectorised pass over the coordinates: none moved
+     * by more than lim / sqrt 3 (a non-finite proposal fails it too), so no
+     * cell by more than lim. Else the exact test below. */
+    const double *restrict a3 = s->pos, *restrict b3 = s->pnew;
+    const double c = s->P->movement_threshold * 0.5773; /* below 1 / sqrt 3 by more than the rounding */
+    for (long k = 0; k < 3 * (long)s->n; k++) bad |= !(fabs(b3[k] - a3[k]) <= c);
+    if (!bad) return ST_OK;
     for (int i = 0; i < s->n; i++) {
         const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
         double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
