@@ -124,6 +124,83 @@ double st_rho_power(st_sim *s, const double *pos, const double *f0, int iters, d
     return rho;
 }
 
+/* Eigenvalues of the symmetric tridiagonal matrix (a, b): a[0 .. k), b[j]
+ * between rows j and j + 1: how many are below x (Sturm sequence). */
+static int sturm_below(const double *a, const double *b, int k, double x) {
+    int c = 0;
+    double q = 1;
+    for (int j = 0; j < k; j++) {
+        q = a[j] - x - (j ? b[j - 1] * b[j - 1] / q : 0);
+        if (q == 0) q = -1e-300; /* a pole: as just below */
+        c += q < 0;
+    }
+    return c;
+}
+
+/* Lanczos for the spectral radius of a symmetric force Jacobian J at pos:
+ * k products J v ~ (F(pos + delta v) - F(pos)) / delta (as st_rho_power), the
+ * tridiagonal T_k, and the larger magnitude of its extreme eigenvalues (by
+ * bisection of the Sturm count), which approach rho(J) from below much faster
+ * than a power iteration's (the stats' stability_margin_est). v: the start
+ * vector (any scale), x, f1, u: scratch (3n each). Returns 0 for no forces. */
+double st_rho_lanczos(st_sim *s, const double *pos, const double *f0, int k, double *v, double *x, double *f1,
+                      double *u) {
+    size_t n3 = 3 * (size_t)s->n;
+    double a[ST_RHO_LANCZOS_MAX], b[ST_RHO_LANCZOS_MAX];
+    if (!n3 || k < 1) return 0;
+    if (k > ST_RHO_LANCZOS_MAX) k = ST_RHO_LANCZOS_MAX;
+    double nv = 0;
+    for (size_t q = 0; q < n3; q++) nv += v[q] * v[q];
+    if (!(nv > 0) || !isfinite(nv)) return 0;
+    nv = sqrt(nv);
+    for (size_t q = 0; q < n3; q++) v[q] /= nv, u[q] = 0; /* u: the previous Lanczos vector */
+    const double delta = 1e-6 * sqrt((double)n3);
+    int m = 0;
+    double beta = 0;
+    for (int j = 0; j < k; j++) {
+        for (size_t q = 0; q < n3; q++) x[q] = pos[q] + delta * v[q];
+        st_sim_wrap(s, x);
+        st_rhs(s, x, f1);
+        double al = 0;
+        for (size_t q = 0; q < n3; q++) {
+            f1[q] = (f1[q] - f0[q]) / delta; /* J v */
+            al += f1[q] * v[q];
+        }
+        if (!isfinite(al)) break;
+        a[m++] = al;
+        double nb = 0;
+        for (size_t q = 0; q < n3; q++) {
+            double w = f1[q] - al * v[q] - beta * u[q];
+            f1[q] = w;
+            nb += w * w;
+        }
+        nb = sqrt(nb);
+        if (!(nb > 1e-12 * fabs(al)) || !isfinite(nb)) break; /* an invariant subspace: T is exact */
+        b[m - 1] = beta = nb;
+        for (size_t q = 0; q < n3; q++) {
+            u[q] = v[q];
+            v[q] = f1[q] / nb;
+        }
+    }
+    if (!m) return 0;
+    double lo = INFINITY, hi = -INFINITY; /* Gershgorin interval of T */
+    for (int j = 0; j < m; j++) {
+        double r = (j ? fabs(b[j - 1]) : 0) + (j + 1 < m ? fabs(b[j]) : 0);
+        lo = a[j] - r < lo ? a[j] - r : lo;
+        hi = a[j] + r > hi ? a[j] + r : hi;
+    }
+    double l0 = lo, h0 = hi, l1 = lo, h1 = hi; /* the smallest in [l0, h0], the largest in [l1, h1] */
+    for (int it = 0; it < 100; it++) {
+        double c0 = 0.5 * (l0 + h0), c1 = 0.5 * (l1 + h1);
+        if (sturm_below(a, b, m, c0) >= 1) h0 = c0;
+        else l0 = c0;
+        if (sturm_below(a, b, m, c1) >= m) h1 = c1;
+        else l1 = c1;
+    }
+    double t0 = fabs(0.5 * (l0 + h0)), t1 = fabs(0.5 * (l1 + h1));
+    return t0 > t1 ? t0 : t1;
+}
+
 /* Stages for a sub-step h at spectral radius rho. */
 static int rkc_stages(double h, double rho) {
     double m = 1.0 + sqrt(1.0 + 1.54 * h * rho);

@@ -103,6 +103,9 @@ double st_max_disp(int n, const double *a, const double *b, int *who); /* max_i 
  * the fixed start vector derived from the cell ids. */
 double st_rho_power(st_sim *s, const double *pos, const double *f0, int iters, double *v, double *x, double *f1);
 void st_rho_start(const st_sim *s, double *v);
+#define ST_RHO_LANCZOS_MAX 64
+double st_rho_lanczos(st_sim *s, const double *pos, const double *f0, int k, double *v, double *x, double *f1,
+                      double *u);
 
 /* ===== Statistics ======================================================== */
 

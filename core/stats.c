@@ -65,21 +65,26 @@ void st_stats_compute(st_sim *s, st_sample *o) {
     o->rejected = (double)s->rejected;
 }
 
-/* numerics: dt x a power-iteration estimate of the Jacobian's spectral radius
- * (st_rho_power: ST_RHO_ITERS finite-difference products with st_rhs from the
- * fixed start vector of the cell ids), on work vectors 1..4. Deterministic; the
- * counters st_rhs touches are put back, so the state is as before. It
- * approaches rho(J) from below (~96% after 20 iterations on the packed tissue),
- * while stability_margin (Gershgorin) bounds it from above. */
+/* numerics: dt x an estimate of the Jacobian's spectral radius from below,
+ * by ST_RHO_LANCZOS finite-difference products with st_rhs from the fixed
+ * start vector of the cell ids (st_rho_lanczos: the pair and membrane forces
+ * have a symmetric Jacobian), or, with the rotational force (not symmetric),
+ * ST_RHO_ITERS power iterations (st_rho_power); on work vectors 1..5.
+ * Deterministic; the counters st_rhs touches are put back, so the state is as
+ * before. On the packed tissue 10 Lanczos steps reach 97% of rho(J) (20 power
+ * iterations: 95%) for half the force evaluations, while stability_margin
+ * (Gershgorin) bounds it from above. */
+#define ST_RHO_LANCZOS 10
 #define ST_RHO_ITERS 20
 static double margin_est(st_sim *s) {
     if (!s->n) return 0;
     size_t cap3 = 3 * (size_t)s->cap;
-    double *f0 = s->work + cap3, *v = f0 + cap3, *x = v + cap3, *f1 = x + cap3;
+    double *f0 = s->work + cap3, *v = f0 + cap3, *x = v + cap3, *f1 = x + cap3, *u = f1 + cap3;
     long nevals = s->nevals, npairs = s->npairs, clamps = s->clamps, zero = s->zero_dist;
     st_rhs(s, s->pos, f0);
     st_rho_start(s, v);
-    double rho = st_rho_power(s, s->pos, f0, ST_RHO_ITERS, v, x, f1);
+    double rho = s->P->has_rotational ? st_rho_power(s, s->pos, f0, ST_RHO_ITERS, v, x, f1)
+                                      : st_rho_lanczos(s, s->pos, f0, ST_RHO_LANCZOS, v, x, f1, u);
     s->nevals = nevals;
     s->npairs = npairs;
     s->clamps = clamps;

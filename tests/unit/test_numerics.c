@@ -253,6 +253,22 @@ int main(void) {
         CHECK(o.stability_margin_est > 0 && o.stability_margin_est <= o.stability_margin,
               "packed tissue: 0 < stability_margin_est %.3f <= stability_margin (Gershgorin) %.3f (rho ~ %.1f /h)",
               o.stability_margin_est, o.stability_margin, rho);
+        {   /* the sampler's 10 Lanczos steps against 200 and 20 power iterations (the old estimate) */
+            size_t c3 = 3 * (size_t)s->cap;
+            double *f0 = malloc(5 * c3 * sizeof(double)), *v = f0 + c3, *x = v + c3, *f1 = x + c3, *u = f1 + c3;
+            st_rhs(s, s->pos, f0);
+            st_rho_start(s, v);
+            double r200 = st_rho_power(s, s->pos, f0, 200, v, x, f1);
+            st_rho_start(s, v);
+            double r20 = st_rho_power(s, s->pos, f0, 20, v, x, f1);
+            st_rho_start(s, v);
+            double lz = st_rho_lanczos(s, s->pos, f0, 10, v, x, f1, u);
+            CHECK(fabs(rho - lz) <= 1e-9 * lz && lz <= 1.001 * r200 && lz >= 0.95 * r200 && lz > r20,
+                  "stability_margin_est: 10 Lanczos steps give %.2f /h, within 5%% below rho ~ %.2f /h (200 power "
+                  "iterations) and above 20 power iterations' %.2f", lz, r200, r20);
+            free(f0);
+            s->nevals = ev, s->clamps = cl;
+        }
         st_stats_sample(s);
         CHECK(s->samples[1].stability_margin_est == o.stability_margin_est && s->nevals == ev && s->clamps == cl,
               "stability_margin_est is deterministic and leaves the counters alone");
