@@ -34,8 +34,12 @@ static void set_phase(st_sim *s, int k) {
 }
 
 void st_sim_wrap(st_sim *s, double *pos) {
-    double w = s->P->width, d = s->P->depth;
-    for (int i = 0; i < s->n; i++) {
+    const double w = s->P->width, d = s->P->depth;
+    const int n = s->n;
+    int out = 0; /* the common case, in one vectorised pass: nothing to wrap */
+    for (int i = 0; i < n; i++) out |= (pos[3 * i] < 0) | (pos[3 * i] >= w) | (pos[3 * i + 1] < 0) | (pos[3 * i + 1] >= d);
+    if (!out) return;
+    for (int i = 0; i < n; i++) {
         double *r = pos + 3 * i;
         if (r[0] < 0 || r[0] >= w) {
             r[0] -= w * floor(r[0] / w);
