@@ -462,17 +462,19 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             last_b = b;
         }
         double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
-        int sorted = 1; /* so far: then sort_row has nothing to do */
+        /* A bin's cells come ascending, so the row comes out sorted (and
+         * sort_row has nothing to do) if the ranges scanned are: each one's
+         * first above the previous one's last (true when the cells are in
+         * bin order, sort.c; read off bin_cells, not off the scan's output). */
+        int sorted = 1, last = -1;
         for (int k = 0; k < m; k++) {
             int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
             if (e0 == e1 || bc[e1 - 1] <= i) continue;
             int lo = first_after(bc, e0, e1, i);
             if (len + (e1 - lo) + 8 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + (e1 - lo))) return -1;
-            long l0 = len;
+            sorted &= last < bc[lo];
+            last = bc[e1 - 1];
             len += scan(bpx, bpy, bpz, bc, lo, e1, xi, yi, zi, geo, nl->nbr + len);
-            /* A bin's cells come ascending: the row stays sorted while each
-             * bin's first follows the previous bin's last (branch-free). */
-            sorted &= (len == l0) | (l0 == start[i]) | (nl->nbr[l0 - (l0 > 0)] < nl->nbr[l0]);
         }
         int ne = xs[i + 1] - xs[i];
         if (len + ne + 8 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
