@@ -300,21 +300,24 @@ int st_nlist_reserve(st_nlist *nl, int n) {
     return 0;
 }
 
-/* The cells bc[lo .. e1) (bin order; positions bx, by, bz) within rl of
- * (xi, yi, zi), appended to out in that order; returns how many. geo: w, d,
- * 1/w, 1/d, rl^2. May write 8 entries beyond the count (the caller keeps room). */
-typedef long (*scan_fn)(const double *, const double *, const double *, const int *, int, int, double, double, double,
-                        const double *, int *);
+/* The cells bc[lo .. e1) (bin order; positions bx, by, bz, in single
+ * precision) within rl of (xi, yi, zi), appended to out in that order;
+ * returns how many. geo: w, d, 1/w, 1/d and (rl + margin)^2, the margin
+ * covering the rounding to single precision (a few extra candidates, never
+ * a missing one; the kernel decides in double). May write 16 entries beyond
+ * the count (the caller keeps room). */
+typedef long (*scan_fn)(const float *, const float *, const float *, const int *, int, int, float, float, float,
+                        const float *, int *);
 
-static long scan_scalar(const double *restrict bx, const double *restrict by, const double *restrict bz,
-                        const int *restrict bc, int lo, int e1, double xi, double yi, double zi,
-                        const double *restrict geo, int *restrict out) {
-    const double w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rl2 = geo[4];
+static long scan_scalar(const float *restrict bx, const float *restrict by, const float *restrict bz,
+                        const int *restrict bc, int lo, int e1, float xi, float yi, float zi, const float *restrict geo,
+                        int *restrict out) {
+    const float w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rl2 = geo[4];
     long len = 0;
     for (int jj = lo; jj < e1; jj++) {
-        double dx = bx[jj] - xi, dy = by[jj] - yi, dz = bz[jj] - zi;
-        dx = st_min_image(dx, w, iw);
-        dy = st_min_image(dy, d, id);
+        float dx = bx[jj] - xi, dy = by[jj] - yi, dz = bz[jj] - zi;
+        dx = dx - __builtin_rintf(dx * iw) * w;
+        dy = dy - __builtin_rintf(dy * id) * d;
         out[len] = bc[jj]; /* branch-free append */
         len += dx * dx + dy * dy + dz * dz < rl2;
     }
@@ -322,21 +325,27 @@ static long scan_scalar(const double *restrict bx, const double *restrict by, co
 }
 
 #if ST_HAVE_AVX512
-/* scan_scalar 8 cells at a time (the same operations lane by lane, so the
+/* scan_scalar 16 cells at a time (the same operations lane by lane, so the
  * same rows). */
-ST_AVX512 static long scan_avx512(const double *restrict bx, const double *restrict by, const double *restrict bz,
-                                  const int *restrict bc, int lo, int e1, double xi, double yi, double zi,
-                                  const double *restrict geo, int *restrict out) {
-    const st_box8 box = {_mm512_set1_pd(geo[0]), _mm512_set1_pd(geo[1]), _mm512_set1_pd(geo[2]), _mm512_set1_pd(geo[3])};
-    const __m512d rl2 = _mm512_set1_pd(geo[4]), vx = _mm512_set1_pd(xi), vy = _mm512_set1_pd(yi),
-                  vz = _mm512_set1_pd(zi);
+ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restrict by, const float *restrict bz,
+                                  const int *restrict bc, int lo, int e1, float xi, float yi, float zi,
+                                  const float *restrict geo, int *restrict out) {
+    const __m512 w = _mm512_set1_ps(geo[0]), d = _mm512_set1_ps(geo[1]), iw = _mm512_set1_ps(geo[2]),
+                 id = _mm512_set1_ps(geo[3]), rl2 = _mm512_set1_ps(geo[4]), vx = _mm512_set1_ps(xi),
+                 vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
+    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     long len = 0;
-    for (int jj = lo; jj < e1; jj += 8) {
-        __mmask8 live = st_live8(e1 - jj);
-        __m512d dx, dy, dz, d2 = st_sep8(live, bx + jj, by + jj, bz + jj, vx, vy, vz, &box, &dx, &dy, &dz);
-        __mmask8 in = live & _mm512_cmp_pd_mask(d2, rl2, _CMP_LT_OQ);
-        __m256i j = _mm256_maskz_loadu_epi32(live, bc + jj);
-        _mm256_storeu_si256((__m256i *)(out + len), _mm256_maskz_compress_epi32(in, j));
+    for (int jj = lo; jj < e1; jj += 16) {
+        __mmask16 live = e1 - jj >= 16 ? 0xffff : (__mmask16)((1u << (e1 - jj)) - 1);
+        __m512 dx = _mm512_sub_ps(_mm512_maskz_loadu_ps(live, bx + jj), vx),
+               dy = _mm512_sub_ps(_mm512_maskz_loadu_ps(live, by + jj), vy),
+               dz = _mm512_sub_ps(_mm512_maskz_loadu_ps(live, bz + jj), vz);
+        dx = _mm512_sub_ps(dx, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dx, iw), near), w));
+        dy = _mm512_sub_ps(dy, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dy, id), near), d));
+        __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
+        __mmask16 in = live & _mm512_cmp_ps_mask(d2, rl2, _CMP_LT_OQ);
+        __m512i j = _mm512_maskz_loadu_epi32(live, bc + jj);
+        _mm512_storeu_si512((void *)(out + len), _mm512_maskz_compress_epi32(in, j));
         len += __builtin_popcount(in);
     }
     return len;
@@ -365,11 +374,11 @@ static inline int first_after(const int *bc, int e0, int e1, int i) {
     return lo;
 }
 
-/* Room for `need` entries in nbr (and the 8 a scan may write beyond, and a
+/* Room for `need` entries in nbr (and the 16 a scan may write beyond, and a
  * row's slack). -1: out of memory. */
 static int grow_entries(st_nlist *nl, long need) {
     long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
-    cap = st_next_cap(cap, need + 8 + ST_NL_SLACK, 4096);
+    cap = st_next_cap(cap, need + 16 + ST_NL_SLACK, 4096);
     if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
     nl->ecap = cap;
     return 0;
@@ -405,14 +414,20 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         h[i] = fast ? hfast : 0.5 * skin;
     }
     /* Positions in bin order: the inner loops read them contiguously. */
-    double *bpx = nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap;
+    float *bpx = (float *)nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap; /* (3 cap doubles: room) */
+    double big = w > d ? w : d;
     for (int jj = 0; jj < n; jj++) {
         const double *q = pos + 3 * bc[jj];
-        bpx[jj] = q[0];
-        bpy[jj] = q[1];
-        bpz[jj] = q[2];
+        bpx[jj] = (float)q[0];
+        bpy[jj] = (float)q[1];
+        bpz[jj] = (float)q[2];
+        big = fabs(q[2]) > big ? fabs(q[2]) : big; /* (NaN: a non-finite geo, no pairs; the guard rejects the step) */
     }
-    const double geo[5] = {w, d, 1.0 / w, 1.0 / d, rl2};
+    /* The margin: the single-precision rounding of the positions, of w and d,
+     * and of the scan's arithmetic, each below 1e-6 |coordinates| with room
+     * to spare, plus 1e-4 CD. */
+    const double rm = rl + 1e-4 + 1e-5 * big;
+    const float geo[5] = {(float)w, (float)d, (float)(1.0 / w), (float)(1.0 / d), (float)(rm * rm)};
     if (!scan) scan = scan_pick(); /* the same function every time: a benign race */
 
     /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast
@@ -428,7 +443,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             for (int jj = bs[around_b[k]]; jj < bs[around_b[k] + 1]; jj++) {
                 int j = bc[jj];
                 if (j == f) continue;
-                double dx = bpx[jj] - xf, dy = bpy[jj] - yf, dz = bpz[jj] - zf;
+                const double *q = pos + 3 * j;
+                double dx = q[0] - xf, dy = q[1] - yf, dz = q[2] - zf;
                 dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
                 dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
                 double r = rc + h[f] + h[j], d2 = dx * dx + dy * dy + dz * dz;
@@ -471,13 +487,13 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
             if (e0 == e1 || bc[e1 - 1] <= i) continue;
             int lo = first_after(bc, e0, e1, i);
-            if (len + (e1 - lo) + 8 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + (e1 - lo))) return -1;
+            if (len + (e1 - lo) + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + (e1 - lo))) return -1;
             sorted &= last < bc[lo];
             last = bc[e1 - 1];
-            len += scan(bpx, bpy, bpz, bc, lo, e1, xi, yi, zi, geo, nl->nbr + len);
+            len += scan(bpx, bpy, bpz, bc, lo, e1, (float)xi, (float)yi, (float)zi, geo, nl->nbr + len);
         }
         int ne = xs[i + 1] - xs[i];
-        if (len + ne + 8 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
+        if (len + ne + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
         for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
         if (!sorted || ne || 0) len = sort_row(nl->nbr, start[i], len);
         nl->stop[i] = (int)len;
