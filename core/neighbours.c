@@ -3,7 +3,10 @@
  *
  * Every cell i has an allowance h_i fixed at the build: skin/2, or
  * ST_NL_HFAST for the cells of a dividing pair (they move fast while their
- * rest length grows). The list holds, for every cell i, the cells j > i
+ * rest length grows) and for cells that moved fast since the previous build,
+ * or ST_NL_HSLOW (< skin/2) for cells that barely moved since then (most of
+ * a packed tissue: their pairs need less room, so the kernel examines fewer
+ * candidates). The list holds, for every cell i, the cells j > i
  * whose minimum-image distance at the build was below rc + h_i + h_j, in
  * ascending order of j (row i is nbr[start[i] .. stop[i]), with free room up
  * to lim[i] for the repair; rows lie in order after a build).
@@ -300,26 +303,28 @@ int st_nlist_reserve(st_nlist *nl, int n) {
     return 0;
 }
 
-/* The cells bc[lo .. e1) (bin order; positions bx, by, bz, in single
- * precision) within rl of (xi, yi, zi), appended to out in that order;
- * returns how many. geo: w, d, 1/w, 1/d and (rl + margin)^2, the margin
- * covering the rounding to single precision (a few extra candidates, never
- * a missing one; the kernel decides in double). May write 16 entries beyond
- * the count (the caller keeps room). */
-typedef long (*scan_fn)(const float *, const float *, const float *, const int *, int, int, float, float, float,
-                        const float *, int *);
+/* The cells j = bc[lo .. e1) (bin order; positions bx, by, bz and
+ * allowances bh, in single precision) within rc + min(h_i + h_j, skin) of
+ * (xi, yi, zi), appended to out in that order; returns how many. geo: w, d,
+ * 1/w, 1/d, rc + margin, skin, h_i; the margin covers the rounding to single
+ * precision (a few extra candidates, never a missing one; the kernel
+ * decides in double). May write 16 entries beyond the count (the caller
+ * keeps room). */
+typedef long (*scan_fn)(const float *, const float *, const float *, const float *, const int *, int, int, float,
+                        float, float, const float *, int *);
 
 static long scan_scalar(const float *restrict bx, const float *restrict by, const float *restrict bz,
-                        const int *restrict bc, int lo, int e1, float xi, float yi, float zi, const float *restrict geo,
-                        int *restrict out) {
-    const float w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rl2 = geo[4];
+                        const float *restrict bh, const int *restrict bc, int lo, int e1, float xi, float yi, float zi,
+                        const float *restrict geo, int *restrict out) {
+    const float w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rcm = geo[4], skin = geo[5], hi = geo[6];
     long len = 0;
     for (int jj = lo; jj < e1; jj++) {
         float dx = bx[jj] - xi, dy = by[jj] - yi, dz = bz[jj] - zi;
         dx = dx - __builtin_rintf(dx * iw) * w;
         dy = dy - __builtin_rintf(dy * id) * d;
+        float hh = hi + bh[jj], r = rcm + (hh < skin ? hh : skin);
         out[len] = bc[jj]; /* branch-free append */
-        len += dx * dx + dy * dy + dz * dz < rl2;
+        len += dx * dx + dy * dy + dz * dz < r * r;
     }
     return len;
 }
@@ -328,11 +333,11 @@ static long scan_scalar(const float *restrict bx, const float *restrict by, cons
 /* scan_scalar 16 cells at a time (the same operations lane by lane, so the
  * same rows). */
 ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restrict by, const float *restrict bz,
-                                  const int *restrict bc, int lo, int e1, float xi, float yi, float zi,
-                                  const float *restrict geo, int *restrict out) {
+                                  const float *restrict bh, const int *restrict bc, int lo, int e1, float xi, float yi,
+                                  float zi, const float *restrict geo, int *restrict out) {
     const __m512 w = _mm512_set1_ps(geo[0]), d = _mm512_set1_ps(geo[1]), iw = _mm512_set1_ps(geo[2]),
-                 id = _mm512_set1_ps(geo[3]), rl2 = _mm512_set1_ps(geo[4]), vx = _mm512_set1_ps(xi),
-                 vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
+                 id = _mm512_set1_ps(geo[3]), rcm = _mm512_set1_ps(geo[4]), skin = _mm512_set1_ps(geo[5]),
+                 hi = _mm512_set1_ps(geo[6]), vx = _mm512_set1_ps(xi), vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
     const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     long len = 0;
     for (int jj = lo; jj < e1; jj += 16) {
@@ -343,7 +348,9 @@ ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restric
         dx = _mm512_sub_ps(dx, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dx, iw), near), w));
         dy = _mm512_sub_ps(dy, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dy, id), near), d));
         __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
-        __mmask16 in = live & _mm512_cmp_ps_mask(d2, rl2, _CMP_LT_OQ);
+        __m512 hh = _mm512_add_ps(hi, _mm512_maskz_loadu_ps(live, bh + jj));
+        __m512 r = _mm512_add_ps(rcm, _mm512_mask_blend_ps(_mm512_cmp_ps_mask(hh, skin, _CMP_LT_OQ), skin, hh));
+        __mmask16 in = live & _mm512_cmp_ps_mask(d2, _mm512_mul_ps(r, r), _CMP_LT_OQ);
         __m512i j = _mm512_maskz_loadu_epi32(live, bc + jj);
         _mm512_storeu_si512((void *)(out + len), _mm512_maskz_compress_epi32(in, j));
         len += __builtin_popcount(in);
@@ -395,39 +402,44 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     nl->n = -1;
     double rc = s->rc, rl = rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
+    double hslow = ST_NL_HSLOW < 0.5 * skin ? ST_NL_HSLOW : 0.5 * skin;
     if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
     const int nbx = nl->nbx, nby = nl->nby;
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
     double *h = nl->h;
     /* Allowances: hfast for the cells of a dividing pair and for cells that
      * used more than half of their allowance since the last build (they are
-     * moving fast: an extrusion, a release), skin/2 for the others. */
+     * moving fast: an extrusion, a release), hslow for those that moved less
+     * than ST_NL_SLOW, skin/2 for the others. Only the fast ones reach beyond
+     * rl (= rc + skin): the scan below takes rc + min(h_i + h_j, skin). */
     for (int i = 0; i < n; i++) {
-        int fast = s->sib[i] >= 0;
+        int fast = s->sib[i] >= 0, slow = 0;
         if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
             double dx = pos[3 * i] - nl->ref[3 * i], dy = pos[3 * i + 1] - nl->ref[3 * i + 1],
                    dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.5 * h[i];
             dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
             dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-            fast = dx * dx + dy * dy + dz * dz > q * q;
+            double m2 = dx * dx + dy * dy + dz * dz;
+            fast = m2 > q * q;
+            slow = m2 < ST_NL_SLOW * ST_NL_SLOW;
         }
-        h[i] = fast ? hfast : 0.5 * skin;
+        h[i] = fast ? hfast : (slow ? hslow : 0.5 * skin);
     }
     /* Positions in bin order: the inner loops read them contiguously. */
-    float *bpx = (float *)nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap; /* (3 cap doubles: room) */
+    float *bpx = (float *)nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap, *bph = bpz + nl->cap; /* (3 cap doubles: room) */
     double big = w > d ? w : d;
     for (int jj = 0; jj < n; jj++) {
         const double *q = pos + 3 * bc[jj];
         bpx[jj] = (float)q[0];
         bpy[jj] = (float)q[1];
         bpz[jj] = (float)q[2];
+        bph[jj] = (float)h[bc[jj]];
         big = fabs(q[2]) > big ? fabs(q[2]) : big; /* (NaN: a non-finite geo, no pairs; the guard rejects the step) */
     }
     /* The margin: the single-precision rounding of the positions, of w and d,
      * and of the scan's arithmetic, each below 1e-6 |coordinates| with room
      * to spare, plus 1e-4 CD. */
-    const double rm = rl + 1e-4 + 1e-5 * big;
-    const float geo[5] = {(float)w, (float)d, (float)(1.0 / w), (float)(1.0 / d), (float)(rm * rm)};
+    float geo[7] = {(float)w, (float)d, (float)(1.0 / w), (float)(1.0 / d), (float)(rc + 1e-4 + 1e-5 * big), (float)skin, 0};
     if (!scan) scan = scan_pick(); /* the same function every time: a benign race */
 
     /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast
@@ -435,7 +447,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     long nx = 0;
     int around_b[125], m = 0, last_b = -1;
     for (int f = 0; f < n; f++) {
-        if (h[f] == 0.5 * skin) continue;
+        if (h[f] <= 0.5 * skin) continue; /* only a fast cell reaches beyond rl */
         int b = nl->cell_bin[f];
         int mm = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 2, around_b);
         double xf = pos[3 * f], yf = pos[3 * f + 1], zf = pos[3 * f + 2];
@@ -478,6 +490,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             last_b = b;
         }
         double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
+        geo[6] = (float)h[i];
         /* A bin's cells come ascending, so the row comes out sorted (and
          * sort_row has nothing to do) if the ranges scanned are: each one's
          * first above the previous one's last (true when the cells are in
@@ -490,7 +503,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             if (len + (e1 - lo) + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + (e1 - lo))) return -1;
             sorted &= last < bc[lo];
             last = bc[e1 - 1];
-            len += scan(bpx, bpy, bpz, bc, lo, e1, (float)xi, (float)yi, (float)zi, geo, nl->nbr + len);
+            len += scan(bpx, bpy, bpz, bph, bc, lo, e1, (float)xi, (float)yi, (float)zi, geo, nl->nbr + len);
         }
         int ne = xs[i + 1] - xs[i];
         if (len + ne + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
