@@ -305,8 +305,9 @@ int st_nlist_reserve(st_nlist *nl, int n) {
 
 /* The cells j = bc[lo .. e1) (bin order; positions bx, by, bz and
  * allowances bh, in single precision) within rc + min(h_i + h_j, skin) of
- * (xi, yi, zi), appended to out in that order; returns how many. geo: w, d,
- * 1/w, 1/d, rc + margin, skin, h_i; the margin covers the rounding to single
+ * (xi, yi, zi), and at least sqrt(geo[7]) from it, appended to out in that
+ * order; returns how many. geo: w, d, 1/w, 1/d, rc + margin, the cap on
+ * h_i + h_j (skin), h_i, that bound; the margin covers the rounding to single
  * precision (a few extra candidates, never a missing one; the kernel
  * decides in double). May write 16 entries beyond the count (the caller
  * keeps room). */
@@ -316,15 +317,15 @@ typedef long (*scan_fn)(const float *, const float *, const float *, const float
 static long scan_scalar(const float *restrict bx, const float *restrict by, const float *restrict bz,
                         const float *restrict bh, const int *restrict bc, int lo, int e1, float xi, float yi, float zi,
                         const float *restrict geo, int *restrict out) {
-    const float w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rcm = geo[4], skin = geo[5], hi = geo[6];
+    const float w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rcm = geo[4], skin = geo[5], hi = geo[6], lo2 = geo[7];
     long len = 0;
     for (int jj = lo; jj < e1; jj++) {
         float dx = bx[jj] - xi, dy = by[jj] - yi, dz = bz[jj] - zi;
         dx = dx - __builtin_rintf(dx * iw) * w;
         dy = dy - __builtin_rintf(dy * id) * d;
-        float hh = hi + bh[jj], r = rcm + (hh < skin ? hh : skin);
+        float hh = hi + bh[jj], r = rcm + (hh < skin ? hh : skin), d2 = dx * dx + dy * dy + dz * dz;
         out[len] = bc[jj]; /* branch-free append */
-        len += dx * dx + dy * dy + dz * dz < r * r;
+        len += (d2 < r * r) & (d2 >= lo2);
     }
     return len;
 }
@@ -337,7 +338,8 @@ ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restric
                                   float zi, const float *restrict geo, int *restrict out) {
     const __m512 w = _mm512_set1_ps(geo[0]), d = _mm512_set1_ps(geo[1]), iw = _mm512_set1_ps(geo[2]),
                  id = _mm512_set1_ps(geo[3]), rcm = _mm512_set1_ps(geo[4]), skin = _mm512_set1_ps(geo[5]),
-                 hi = _mm512_set1_ps(geo[6]), vx = _mm512_set1_ps(xi), vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
+                 hi = _mm512_set1_ps(geo[6]), lo2 = _mm512_set1_ps(geo[7]), vx = _mm512_set1_ps(xi),
+                 vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
     const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     long len = 0;
     for (int jj = lo; jj < e1; jj += 16) {
@@ -350,7 +352,8 @@ ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restric
         __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
         __m512 hh = _mm512_add_ps(hi, _mm512_maskz_loadu_ps(live, bh + jj));
         __m512 r = _mm512_add_ps(rcm, _mm512_mask_blend_ps(_mm512_cmp_ps_mask(hh, skin, _CMP_LT_OQ), skin, hh));
-        __mmask16 in = live & _mm512_cmp_ps_mask(d2, _mm512_mul_ps(r, r), _CMP_LT_OQ);
+        __mmask16 in = live & _mm512_cmp_ps_mask(d2, _mm512_mul_ps(r, r), _CMP_LT_OQ) &
+                       _mm512_cmp_ps_mask(d2, lo2, _CMP_GE_OQ);
         __m512i j = _mm512_maskz_loadu_epi32(live, bc + jj);
         _mm512_storeu_si512((void *)(out + len), _mm512_maskz_compress_epi32(in, j));
         len += __builtin_popcount(in);
@@ -400,7 +403,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     const st_params *p = s->P;
     int n = s->n, old_n = nl->n;
     nl->n = -1;
-    double rc = s->rc, rl = rc + skin, rl2 = rl * rl, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
+    double rc = s->rc, rl = rc + skin, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
     double hslow = ST_NL_HSLOW < 0.5 * skin ? ST_NL_HSLOW : 0.5 * skin;
     if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
@@ -408,15 +411,15 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
     double *h = nl->h;
     /* Allowances: hfast for the cells of a dividing pair and for cells that
-     * used more than half of their allowance since the last build (they are
-     * moving fast: an extrusion, a release), hslow for those that moved less
-     * than ST_NL_SLOW, skin/2 for the others. Only the fast ones reach beyond
+     * moved more than half the usual allowance (skin/4) since the last build
+     * (they are moving fast: an extrusion, a release), hslow for those that
+     * moved less than ST_NL_SLOW, skin/2 for the others. Only the fast ones reach beyond
      * rl (= rc + skin): the scan below takes rc + min(h_i + h_j, skin). */
     for (int i = 0; i < n; i++) {
         int fast = s->sib[i] >= 0, slow = 0;
         if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
             double dx = pos[3 * i] - nl->ref[3 * i], dy = pos[3 * i + 1] - nl->ref[3 * i + 1],
-                   dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.5 * h[i];
+                   dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.25 * skin;
             dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
             dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
             double m2 = dx * dx + dy * dy + dz * dz;
@@ -439,29 +442,32 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     /* The margin: the single-precision rounding of the positions, of w and d,
      * and of the scan's arithmetic, each below 1e-6 |coordinates| with room
      * to spare, plus 1e-4 CD. */
-    float geo[7] = {(float)w, (float)d, (float)(1.0 / w), (float)(1.0 / d), (float)(rc + 1e-4 + 1e-5 * big), (float)skin, 0};
+    float geo[8] = {(float)w, (float)d, (float)(1.0 / w), (float)(1.0 / d), (float)(rc + 1e-4 + 1e-5 * big), (float)skin, 0, 0};
     if (!scan) scan = scan_pick(); /* the same function every time: a benign race */
 
     /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast
-     * <= 2 rl), bucketed by their lower index. */
+     * <= 2 rl) by the scan, at least just below rl away (a pair found here
+     * and by the rows' scan is dropped as a repeat), into nbr as scratch (the
+     * rows are written after), then bucketed by their lower index. */
     long nx = 0;
     int around_b[125], m = 0, last_b = -1;
-    for (int f = 0; f < n; f++) {
-        if (h[f] <= 0.5 * skin) continue; /* only a fast cell reaches beyond rl */
-        int b = nl->cell_bin[f];
-        int mm = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 2, around_b);
-        double xf = pos[3 * f], yf = pos[3 * f + 1], zf = pos[3 * f + 2];
-        for (int k = 0; k < mm; k++)
-            for (int jj = bs[around_b[k]]; jj < bs[around_b[k] + 1]; jj++) {
-                int j = bc[jj];
-                if (j == f) continue;
-                const double *q = pos + 3 * j;
-                double dx = q[0] - xf, dy = q[1] - yf, dz = q[2] - zf;
-                dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-                dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
-                double r = rc + h[f] + h[j], d2 = dx * dx + dy * dy + dz * dz;
-                if (d2 < r * r && !(d2 < rl2) && add_extra(nl, &nx, f, j)) return -1;
+    {
+        float gf[8] = {geo[0], geo[1], geo[2], geo[3], geo[4], (float)(2 * hfast), 0,
+                       (float)((rl - 1e-4) * (rl - 1e-4))};
+        for (int f = 0; f < n; f++) {
+            if (h[f] <= 0.5 * skin) continue; /* only a fast cell reaches beyond rl */
+            int b = nl->cell_bin[f];
+            int mm = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 2, around_b);
+            gf[6] = (float)h[f];
+            for (int k = 0; k < mm; k++) {
+                int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
+                if (e1 - e0 + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, e1 - e0)) return -1;
+                long c = scan(bpx, bpy, bpz, bph, bc, e0, e1, (float)pos[3 * f], (float)pos[3 * f + 1],
+                              (float)pos[3 * f + 2], gf, nl->nbr);
+                for (long q = 0; q < c; q++)
+                    if (add_extra(nl, &nx, f, nl->nbr[q])) return -1;
             }
+        }
     }
     int *xs = nl->xstart;
     memset(xs, 0, sizeof(int) * (size_t)(n + 1));
