@@ -406,6 +406,70 @@ static void check_exp_log(void) {
     CHECK(isnan(st_kernel_exp(NAN)), "kernel exp: NaN in, NaN out (log is only called for 0 < x: NaN separations drop out in the packing)");
 }
 
+/* A fresh build holds every pair (i < j) within rc + h_i + h_j of each other
+ * (minimum image, in double), whatever the allowances (slow, usual, fast):
+ * brute force over all pairs. The build's scan is in single precision with a
+ * margin; this is what the margin must guarantee. */
+static void check_list_complete(st_sim *s, int fresh, const char *what) {
+    if (fresh) s->nl.n = -1; /* no history: every allowance skin/2 (or fast) */
+    CHECK(st_nlist_build(s, s->pos, ST_NL_SKIN) == 0, "%s: list built", what);
+    const st_nlist *nl = &s->nl;
+    const double w = s->P->width, d = s->P->depth;
+    long missing = 0, need = 0;
+    int slow = 0, fast = 0;
+    for (int i = 0; i < s->n; i++) {
+        slow += nl->h[i] < 0.5 * ST_NL_SKIN;
+        fast += nl->h[i] > 0.5 * ST_NL_SKIN;
+        for (int j = i + 1; j < s->n; j++) {
+            double dx = s->pos[3 * j] - s->pos[3 * i], dy = s->pos[3 * j + 1] - s->pos[3 * i + 1],
+                   dz = s->pos[3 * j + 2] - s->pos[3 * i + 2];
+            dx -= w * rint(dx / w);
+            dy -= d * rint(dy / d);
+            double r = s->rc + nl->h[i] + nl->h[j];
+            if (dx * dx + dy * dy + dz * dz >= r * r) continue;
+            need++;
+            int lo = nl->start[i], hi = nl->stop[i];
+            while (lo < hi) {
+                int mid = (lo + hi) / 2;
+                if (nl->nbr[mid] < j) lo = mid + 1;
+                else hi = mid;
+            }
+            missing += !(lo < nl->stop[i] && nl->nbr[lo] == j);
+        }
+    }
+    CHECK(missing == 0 && need > 0, "%s: the list holds all %ld pairs within rc + h_i + h_j (%ld missing; %d slow, "
+          "%d fast allowances)", what, need, missing, slow, fast);
+}
+
+/* Pairs just inside the list's radius (rc + skin less 1e-7 CD, fresh list),
+ * at coordinates whose single-precision rounding is large (~1e-6 CD near
+ * 40): the scan's margin must keep them all. */
+static void check_list_margin(void) {
+    json_t *list = json_array();
+    unsigned long long st = 99;
+    const double r = 2.0 + ST_NL_SKIN - 1e-7;
+    int id = 0;
+    for (int a = 0; a < 8; a++)
+        for (int b = 0; b < 8; b++) {
+            double x = 2.5 + 5 * a + 0.1 * urand(&st), y = 2.5 + 5 * b + 0.1 * urand(&st), z = 3 + urand(&st);
+            double u = 2 * urand(&st) - 1, ph = 6.283185307179586 * urand(&st), q = sqrt(1 - u * u);
+            json_array_append_new(list, json_pack("{s:f, s:f, s:f, s:s, s:I}", "x", x, "y", y, "z", z, "type", "diff",
+                                                  "id", (json_int_t)id++));
+            json_array_append_new(list, json_pack("{s:f, s:f, s:f, s:s, s:I}", "x", x + r * q * cos(ph), "y",
+                                                  y + r * q * sin(ph), "z", z + r * u, "type", "diff", "id",
+                                                  (json_int_t)id++));
+        }
+    json_t *scene = json_pack("{s:s, s:i, s:{s:f, s:f, s:f}, s:{s:o}, s:{s:{s:f}, s:{s:f, s:f}}}", "name", "margin",
+                              "seed", 3, "domain", "width", 40.0, "depth", 40.0, "height", 40.0, "cells", "list", list,
+                              "forces", "repulsion", "k", 15.0, "adhesion", "alpha", 0.02, "gamma", 7.0);
+    st_error e = {0};
+    st_sim *s = st_sim_new(scene, -1, &e);
+    json_decref(scene);
+    CHECK(s != NULL, "margin scene built (%s)", s ? "" : e.message);
+    if (s) check_list_complete(s, 1, "64 pairs 1e-7 CD inside rc + skin");
+    st_sim_free(s);
+}
+
 /* The kernel's minimum image (simd.h): the nearest image, ties kept. */
 static void check_min_image(void) {
     const double w = 10, iw = 1 / w;
@@ -420,11 +484,14 @@ static void check_min_image(void) {
 int main(void) {
     check_exp_log();
     check_min_image();
+    check_list_margin();
     /* A hand-built dense random packing, overlaps included. */
     st_sim *s = dense_packing(1500, 10.0, 12.0, 12345);
     CHECK(s != NULL, "dense packing built");
     if (s) {
         check_equivalence(s, "dense random packing");
+        check_list_complete(s, 0, "dense random packing");
+        check_list_complete(s, 1, "dense random packing, fresh");
         CHECK(s->clamps > 0 || s->zero_dist > 0, "dense packing: the near-coincident cells hit the guards (clamps %ld, d=0 %ld)",
               s->clamps, s->zero_dist);
         st_sim_free(s);
@@ -458,6 +525,7 @@ int main(void) {
         CHECK(s->nl.builds > 0 && s->nl.builds < s->steps / 4, "paper-fill: %ld list builds in %ld steps",
               s->nl.builds, s->steps);
         check_equivalence(s, "paper-fill at 150 h");
+        check_list_complete(s, 0, "paper-fill at 150 h (allowances from the run's history)");
         json_t *snap150 = st_sim_snapshot(s);
         st_sim_free(s);
         check_threads(snap150);
