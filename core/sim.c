@@ -239,7 +239,11 @@ static void ck_restore(st_sim *s) {
 /* ----- events ------------------------------------------------------------------ */
 
 static int slough(st_sim *s) {
-    double h = s->P->slough_height;
+    const double h = s->P->slough_height, *pos = s->pos;
+    const int n = s->n;
+    int any = 0; /* the common case in one vectorised pass: no cell above h */
+    for (int i = 0; i < n; i++) any |= pos[3 * i + 2] > h;
+    if (!any) return 0;
     for (int i = 0; i < s->n;) {
         if (s->pos[3 * i + 2] > h) {
             if (ck_take(s)) return -1;
@@ -257,6 +261,9 @@ static int slough(st_sim *s) {
  * sloughing, take the population past limits.max_cells? */
 static st_status check_max_cells(st_sim *s, st_error *err) {
     const st_params *p = s->P;
+    /* At most n cells stay and at most n divide: nothing to count below
+     * half the limit. */
+    if (2L * s->n <= p->max_cells) return ST_OK;
     double h = p->has_slough ? p->slough_height : INFINITY;
     long after = 0, ready = 0;
     for (int i = 0; i < s->n; i++) {

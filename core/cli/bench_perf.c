@@ -8,7 +8,10 @@
  *
  * Cases, each on one thread:
  *   fill     paper-fill for its 21 simulated days (--quick: 100 h);
- *   base10   the filled 10 x 10 CD tissue run on for 10 h (--quick: 2 h);
+ *   base10   the filled 10 x 10 CD tissue run on for 60 h (--quick: 2 h; 60 h, about 1.5 s,
+ *            so that it is timed over as long a span as the large bases: a
+ *            0.3 s span on this shared VM read anywhere from 4.9 to 6.6 M
+ *            cell-steps/s);
  *   base40   the filled tissue tiled 4 x 4 into a 40 x 40 CD base, 2 h (0.5 h);
  *   base100  tiled 10 x 10 into a 100 x 100 CD base, 0.5 h (0.1 h).
  * Tiling copies every cell (position, type, age, G1, attachment and anchor)
@@ -197,7 +200,7 @@ int cli_bench_perf(int argc, char **argv) {
     enum { NRES = 6 };
     const int ks[5] = {1, 4, 10, 4, 10};
     const int th[5] = {1, 1, 1, threads, threads};
-    double hrs[5] = {quick ? 2.0 : 10.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
+    double hrs[5] = {quick ? 2.0 : 60.0, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5, quick ? 0.5 : 2.0, quick ? 0.1 : 0.5};
     for (int q = 0; q < 5 && hours_set > 0; q++) hrs[q] = hours_set;
     result res[NRES];
     int on[NRES];
