@@ -76,12 +76,12 @@ static inline void top2(double e, double *e1, double *e2) {
     }
 }
 
-/* Pass 1 of the validity test over cells [i0, n): the largest excess; *bad
- * when a position is NaN or a slot holds another cell than at the build. */
-static double excess_max(const double *pos, const double *ref, const double *h, const long long *id,
-                         const long long *rid, int i0, int n, double w, double d, int *bad) {
+/* The validity test's pass over cells [i0, n): the two largest excesses
+ * into *e1 >= *e2 (merged with what they hold); *bad when a position is NaN
+ * or a slot holds another cell than at the build. */
+static void excess_top2(const double *pos, const double *ref, const double *h, const long long *id,
+                        const long long *rid, int i0, int n, double w, double d, double *e1, double *e2, int *bad) {
     const double iw = 1.0 / w, id_ = 1.0 / d;
-    double e1 = -INFINITY;
     int b = 0;
     for (int i = i0; i < n; i++) {
         double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
@@ -91,23 +91,24 @@ static double excess_max(const double *pos, const double *ref, const double *h, 
         /* e != e: a NaN position forces a rebuild, whose binning clamps it,
          * and the guard rejects the step anyway. */
         b |= (e != e) | (id[i] != rid[i]);
-        e1 = e > e1 ? e : e1;
+        top2(e, e1, e2);
     }
     *bad |= b;
-    return e1;
 }
 
 #if ST_HAVE_AVX512
-/* excess_max, 8 cells at a time (their 24 coordinates deinterleaved by
- * permutes), the tail by excess_max: the same excesses, so the same maximum. */
-ST_AVX512 static double excess_max_avx512(const double *pos, const double *ref, const double *h, const long long *id,
-                                          const long long *rid, int n, double w, double d, int *bad) {
+/* excess_top2, 8 cells at a time (their 24 coordinates deinterleaved by
+ * permutes; each lane keeps its own two largest, merged at the end), the
+ * tail by excess_top2: the same excesses, so the same two largest. */
+ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, const double *h, const long long *id,
+                                         const long long *rid, int n, double w, double d, double *e1, double *e2,
+                                         int *bad) {
     const st_box8 box = st_box8_set(w, d);
     const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     const __m512i ix1 = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), ix2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
                   iy1 = _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), iy2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
                   iz1 = _mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0), iz2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 9, 12, 15);
-    __m512d m = _mm512_set1_pd(-INFINITY);
+    __m512d m1 = _mm512_set1_pd(-INFINITY), m2 = m1;
     __mmask8 b = 0;
     int i = 0;
     for (; i + 8 <= n; i += 8) {
@@ -124,42 +125,34 @@ ST_AVX512 static double excess_max_avx512(const double *pos, const double *ref, 
         __m512d e = _mm512_sub_pd(_mm512_sqrt_pd(d2), _mm512_loadu_pd(h + i));
         b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) |
              _mm512_cmpneq_epi64_mask(_mm512_loadu_si512(id + i), _mm512_loadu_si512(rid + i));
-        m = _mm512_max_pd(e, m);
+        m2 = _mm512_max_pd(m2, _mm512_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
+        m1 = _mm512_max_pd(m1, e);
     }
-    double e1 = _mm512_reduce_max_pd(m), et = excess_max(pos, ref, h, id, rid, i, n, w, d, bad);
+    double l1[8], l2[8];
+    _mm512_storeu_pd(l1, m1);
+    _mm512_storeu_pd(l2, m2);
+    for (int k = 0; k < 8; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
+    excess_top2(pos, ref, h, id, rid, i, n, w, d, e1, e2, bad);
     *bad |= b != 0;
-    return et > e1 ? et : e1;
 }
 #endif
 
 int st_nlist_valid(const st_sim *s, const double *pos) {
     const st_nlist *nl = &s->nl;
     if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
-    double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d;
     const double *ref = nl->ref, *h = nl->h;
     const long long *rid = nl->ref_id, *id = s->id;
     int n = s->n, bad = 0;
-    /* Pass 1 (vectorised): the largest excess; every cell within its own
-     * allowance (the common case) is enough. */
+    double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses, one vectorised pass */
 #if ST_HAVE_AVX512
     static int vec = -1; /* the same value every time: a benign race */
     if (vec < 0) vec = st_avx512_usable();
-    double e1 = vec ? excess_max_avx512(pos, ref, h, id, rid, n, w, d, &bad)
-                    : excess_max(pos, ref, h, id, rid, 0, n, w, d, &bad);
+    if (vec) excess_top2_avx512(pos, ref, h, id, rid, n, nl->w, nl->d, &e1, &e2, &bad);
+    else excess_top2(pos, ref, h, id, rid, 0, n, nl->w, nl->d, &e1, &e2, &bad);
 #else
-    double e1 = excess_max(pos, ref, h, id, rid, 0, n, w, d, &bad);
+    excess_top2(pos, ref, h, id, rid, 0, n, nl->w, nl->d, &e1, &e2, &bad);
 #endif
-    if (bad) return 0;
-    if (e1 < 0) return 1;
-    /* Pass 2: the two largest. */
-    double t1 = -INFINITY, t2 = -INFINITY;
-    for (int i = 0; i < n; i++) {
-        double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
-        dx = st_min_image(dx, w, iw);
-        dy = st_min_image(dy, d, id_);
-        top2(sqrt(dx * dx + dy * dy + dz * dz) - h[i], &t1, &t2);
-    }
-    return t1 + t2 < 0;
+    return !bad && e1 + e2 < 0;
 }
 
 /* The distinct bin coordinates c - reach .. c + reach on an axis of nb bins
