@@ -82,6 +82,17 @@ void st_rho_start(const st_sim *s, double *v) {
         for (int c = 0; c < 3; c++) v[3 * i + c] = id_hash(s->id[i], c);
 }
 
+/* jv = (F(pos + delta v) - f0) / delta, the finite-difference Jacobian-vector
+ * product (x: scratch for the perturbed positions). */
+static void fd_jv(st_sim *s, const double *pos, const double *f0, const double *v, double delta, double *x,
+                  double *jv) {
+    size_t n3 = 3 * (size_t)s->n;
+    for (size_t q = 0; q < n3; q++) x[q] = pos[q] + delta * v[q];
+    st_sim_wrap(s, x);
+    st_rhs(s, x, jv);
+    for (size_t q = 0; q < n3; q++) jv[q] = (jv[q] - f0[q]) / delta;
+}
+
 /* Nonlinear power iteration for the spectral radius of the force Jacobian J at
  * pos, with J v ~ (F(pos + delta v) - F(pos)) / delta. f0 = F(pos) (given),
  * v the start vector (any scale; holds the last iterate, unit 2-norm, on
@@ -104,14 +115,11 @@ double st_rho_power(st_sim *s, const double *pos, const double *f0, int iters, d
      * well below the curvature of the force law. */
     double delta = 1e-6 * sqrt((double)n3), rho = 0;
     for (int k = 0; k < iters; k++) {
-        for (size_t q = 0; q < n3; q++) x[q] = pos[q] + delta * v[q];
-        st_sim_wrap(s, x);
-        st_rhs(s, x, f1);
+        fd_jv(s, pos, f0, v, delta, x, f1);
         double r = 0;
         for (size_t q = 0; q < n3; q++) {
-            double w = (f1[q] - f0[q]) / delta;
-            v[q] = w;
-            r += w * w;
+            v[q] = f1[q];
+            r += f1[q] * f1[q];
         }
         r = sqrt(r);
         if (!(r > 0) || !isfinite(r)) { /* J v = 0 (no forces) or not finite */
@@ -158,14 +166,9 @@ double st_rho_lanczos(st_sim *s, const double *pos, const double *f0, int k, dou
     int m = 0;
     double beta = 0;
     for (int j = 0; j < k; j++) {
-        for (size_t q = 0; q < n3; q++) x[q] = pos[q] + delta * v[q];
-        st_sim_wrap(s, x);
-        st_rhs(s, x, f1);
+        fd_jv(s, pos, f0, v, delta, x, f1); /* J v */
         double al = 0;
-        for (size_t q = 0; q < n3; q++) {
-            f1[q] = (f1[q] - f0[q]) / delta; /* J v */
-            al += f1[q] * v[q];
-        }
+        for (size_t q = 0; q < n3; q++) al += f1[q] * v[q];
         if (!isfinite(al)) break;
         a[m++] = al;
         double nb = 0;
