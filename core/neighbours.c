@@ -430,7 +430,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         bpy[jj] = (float)q[1];
         bpz[jj] = (float)q[2];
         bph[jj] = (float)h[bc[jj]];
-        big = fabs(q[2]) > big ? fabs(q[2]) : big; /* (NaN: a non-finite geo, no pairs; the guard rejects the step) */
+        big = fabs(q[2]) > big ? fabs(q[2]) : big; /* (a non-finite z only widens the margin; the guard rejects such a step) */
     }
     /* The margin: the single-precision rounding of the positions, of w and d,
      * and of the scan's arithmetic, each below 1e-6 |coordinates| with room

@@ -23,7 +23,7 @@ static inline int st_avx512_usable(void) {
     return !getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
 }
 
-/* The periodic box, broadcast: w, d and the half widths (both signs). */
+/* The periodic box, broadcast: w, d and their inverses. */
 typedef struct {
     __m512d w, d, iw, id;
 } st_box8;
