@@ -185,15 +185,24 @@ typedef struct st_nlist {
 
 /* ===== Step checkpoint (sim.c) ============================================= */
 
-/* The cell state as it was before the first event of a step, taken only in
- * steps that have an event, so that a failed step can be undone completely. */
+/* What a step's events changed, so that a failed step can be undone
+ * completely: the cell count, the RNG and the counters as they were before
+ * the step's first event, and a journal of the slots the events overwrote,
+ * each as it was before (a slot may appear more than once; the journal is
+ * replayed backwards). Taken only in steps that have an event; O(changed
+ * slots), not O(cells). */
+typedef struct {
+    int slot, sib;
+    uint8_t type, attached;
+    long long id;
+    double pos[3], vel[3], anchor[2], age, g1;
+} st_ck_rec;
+
 typedef struct st_checkpoint {
     int taken;               /* 1 once this step's events started changing cells */
-    int cap, n;
-    double *pos, *vel, *age, *g1, *anchor;
-    uint8_t *type, *attached;
-    int *sib;
-    long long *id;
+    int n;                   /* cells before the events */
+    st_ck_rec *rec;          /* the journal */
+    int nrec, reccap;
     long long next_id;
     long deaths_interval, deaths_total, births_total;
     gsl_rng *rng;

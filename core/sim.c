@@ -145,75 +145,20 @@ fail:
 /* ----- checkpoint: undo a failed step ------------------------------------------- */
 
 static void ck_free(st_checkpoint *c) {
-    free(c->pos);
-    free(c->vel);
-    free(c->age);
-    free(c->g1);
-    free(c->anchor);
-    free(c->type);
-    free(c->attached);
-    free(c->sib);
-    free(c->id);
+    free(c->rec);
     if (c->rng) gsl_rng_free(c->rng);
     memset(c, 0, sizeof *c);
 }
 
-#define CK_GROW(f, k)                                                  \
-    do {                                                               \
-        void *q_ = realloc(c->f, sizeof *c->f * (k) * (size_t)cap);    \
-        if (!q_) return -1;                                            \
-        c->f = q_;                                                     \
-    } while (0)
-
-/* The per-cell arrays of a simulation or a checkpoint, to copy between them. */
-typedef struct {
-    double *pos, *vel, *age, *g1, *anchor;
-    uint8_t *type, *attached;
-    int *sib;
-    long long *id;
-} cells_view;
-
-static cells_view sim_view(st_sim *s) {
-    return (cells_view){s->pos, s->vel, s->age, s->g1, s->anchor, s->type, s->attached, s->sib, s->id};
-}
-static cells_view ck_view(st_checkpoint *c) {
-    return (cells_view){c->pos, c->vel, c->age, c->g1, c->anchor, c->type, c->attached, c->sib, c->id};
-}
-
-static void cells_copy(cells_view d, cells_view s, size_t n) {
-    memcpy(d.pos, s.pos, 3 * n * sizeof(double));
-    memcpy(d.vel, s.vel, 3 * n * sizeof(double));
-    memcpy(d.age, s.age, n * sizeof(double));
-    memcpy(d.g1, s.g1, n * sizeof(double));
-    memcpy(d.anchor, s.anchor, 2 * n * sizeof(double));
-    memcpy(d.type, s.type, n);
-    memcpy(d.attached, s.attached, n);
-    memcpy(d.sib, s.sib, n * sizeof(int));
-    memcpy(d.id, s.id, n * sizeof(long long));
-}
-
-/* Save the cells before the first event of a step changes them. Called by
- * each event just before its first change; a no-op once taken. */
+/* Start this step's journal before its first event changes a cell; a no-op
+ * once taken. */
 static int ck_take(st_sim *s) {
     st_checkpoint *c = &s->ck;
     if (c->taken) return 0;
-    if (c->cap < s->n || !c->rng) {
-        int cap = s->cap;
-        CK_GROW(pos, 3);
-        CK_GROW(vel, 3);
-        CK_GROW(age, 1);
-        CK_GROW(g1, 1);
-        CK_GROW(anchor, 2);
-        CK_GROW(type, 1);
-        CK_GROW(attached, 1);
-        CK_GROW(sib, 1);
-        CK_GROW(id, 1);
-        if (!c->rng && !(c->rng = gsl_rng_alloc(gsl_rng_mt19937))) return -1;
-        c->cap = cap;
-    }
-    cells_copy(ck_view(c), sim_view(s), (size_t)s->n);
+    if (!c->rng && !(c->rng = gsl_rng_alloc(gsl_rng_mt19937))) return -1;
     gsl_rng_memcpy(c->rng, s->rng);
     c->n = s->n;
+    c->nrec = 0;
     c->next_id = s->next_id;
     c->deaths_interval = s->deaths_interval;
     c->deaths_total = s->deaths_total;
@@ -222,17 +167,57 @@ static int ck_take(st_sim *s) {
     return 0;
 }
 
-/* Put the cells back as they were before this step's events. */
+/* Slot i is about to change: journal it (slots the step appended need
+ * nothing: the count is put back). After ck_take. -1: out of memory. */
+static int ck_slot(st_sim *s, int i) {
+    st_checkpoint *c = &s->ck;
+    if (i < 0 || i >= c->n) return 0;
+    if (c->nrec == c->reccap) {
+        int cap = c->reccap ? 2 * c->reccap : 64;
+        if (st_grow((void **)&c->rec, sizeof *c->rec, cap)) return -1;
+        c->reccap = cap;
+    }
+    st_ck_rec *r = c->rec + c->nrec++;
+    r->slot = i;
+    r->sib = s->sib[i];
+    r->type = s->type[i];
+    r->attached = s->attached[i];
+    r->id = s->id[i];
+    memcpy(r->pos, s->pos + 3 * i, sizeof r->pos);
+    memcpy(r->vel, s->vel + 3 * i, sizeof r->vel);
+    memcpy(r->anchor, s->anchor + 2 * i, sizeof r->anchor);
+    r->age = s->age[i];
+    r->g1 = s->g1[i];
+    return 0;
+}
+
+/* Put the cells back as they were before this step's events (the
+ * velocities of the slots the events did not touch are those the failed
+ * step's integrator evaluated, as in a failed step without events; every
+ * integrator recomputes them before using them). */
 static void ck_restore(st_sim *s) {
     st_checkpoint *c = &s->ck;
     if (!c->taken) return;
+    for (int k = c->nrec - 1; k >= 0; k--) {
+        const st_ck_rec *r = c->rec + k;
+        int i = r->slot;
+        s->sib[i] = r->sib;
+        s->type[i] = r->type;
+        s->attached[i] = r->attached;
+        s->id[i] = r->id;
+        memcpy(s->pos + 3 * i, r->pos, sizeof r->pos);
+        memcpy(s->vel + 3 * i, r->vel, sizeof r->vel);
+        memcpy(s->anchor + 2 * i, r->anchor, sizeof r->anchor);
+        s->age[i] = r->age;
+        s->g1[i] = r->g1;
+    }
     s->n = c->n;
-    cells_copy(sim_view(s), ck_view(c), (size_t)c->n);
     gsl_rng_memcpy(s->rng, c->rng);
     s->next_id = c->next_id;
     s->deaths_interval = c->deaths_interval;
     s->deaths_total = c->deaths_total;
     s->births_total = c->births_total;
+    c->nrec = 0;
     c->taken = 0;
 }
 
@@ -246,7 +231,9 @@ static int slough(st_sim *s) {
     if (!any) return 0;
     for (int i = 0; i < s->n;) {
         if (s->pos[3 * i + 2] > h) {
-            if (ck_take(s)) return -1;
+            int last = s->n - 1; /* st_cells_remove: slot i, its partner's link, last's partner's link */
+            if (ck_take(s) || ck_slot(s, i) || ck_slot(s, s->sib[i]) || (last != i && ck_slot(s, s->sib[last])))
+                return -1;
             st_cells_remove(s, i);
             s->deaths_interval++;
             s->deaths_total++;
@@ -291,6 +278,10 @@ static st_status divide(st_sim *s, st_error *err) {
     double ld = p->spring_length;
     for (int i = 0; i < n0; i++) {
         if (s->type[i] != 0 || s->age[i] < st_cycle_length(p, s->g1[i])) continue;
+        /* journal: the parent, its old partner, and the slot the daughter
+         * takes (one that sloughing emptied in this step) */
+        if (ck_slot(s, i) || ck_slot(s, s->sib[i]) || ck_slot(s, s->n))
+            return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
         if (s->sib[i] >= 0) { /* an unfinished pair (only with M longer than a cycle) */
             s->sib[s->sib[i]] = -1;
             s->sib[i] = -1;
@@ -328,7 +319,7 @@ static int release_pairs(st_sim *s, double dt) {
         int j = s->sib[i];
         if (j < 0 || s->type[i] != 1) continue;
         if (s->age[i] + dt >= m - T_EPS) {
-            if (ck_take(s)) return -1;
+            if (ck_take(s) || ck_slot(s, i) || ck_slot(s, j)) return -1;
             s->sib[i] = -1;
             s->sib[j] = -1;
             s->released[s->nreleased++] = i;
@@ -351,7 +342,7 @@ static int detach(st_sim *s) {
             da = r[2];
         }
         if (da >= lim) {
-            if (ck_take(s)) return -1;
+            if (ck_take(s) || ck_slot(s, i)) return -1;
             s->attached[i] = 0;
         }
     }
@@ -434,6 +425,7 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     s->ck.taken = 0;
     s->nreleased = 0;
     double integ_h = s->integ_h;
+    long accepted = s->accepted, rejected = s->rejected, npairs = s->npairs, clamps = s->clamps, zero = s->zero_dist;
     if ((p->has_slough && slough(s)) || (p->has_cycle && divide(s, err)) || release_pairs(s, dt) ||
         (p->has_membrane && detach(s))) {
         ck_restore(s);
@@ -442,9 +434,15 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
 
     rc = st_integrators[p->integrator]->step(s, dt, err);
     if (!rc) rc = guard(s, dt, err);
-    if (rc) { /* undo the step's events: the state is exactly the one before the step */
+    if (rc) { /* undo the step's events: the state is exactly the one before the step, counters
+               * included (the force evaluations it spent stay counted) */
         ck_restore(s);
         s->integ_h = integ_h;
+        s->accepted = accepted;
+        s->rejected = rejected;
+        s->npairs = npairs;
+        s->clamps = clamps;
+        s->zero_dist = zero;
         s->nreleased = 0;
         return rc;
     }

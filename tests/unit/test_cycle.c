@@ -430,6 +430,70 @@ static void test_max_cells(void) {
     st_sim_free(s);
 }
 
+/* A failed step is undone completely, also when its events (sloughing,
+ * division, release, detachment) ran before its mechanics failed: the
+ * snapshot (cells, ids, links, ages, RNG, counters; not the velocities, which
+ * every integrator recomputes, nor the force evaluations spent) equals the one
+ * before the attempt, and the
+ * run then goes on as if the attempt never happened. The failure is forced by
+ * a movement threshold no step can meet. (Not at the locality sort's steps:
+ * the sort comes before the events and is kept, an equivalent state.) */
+static json_t *snap_novel(const st_sim *s) {
+    json_t *j = st_sim_snapshot(s), *c = json_object_get(j, "cells");
+    json_object_del(c, "vx");
+    json_object_del(c, "vy");
+    json_object_del(c, "vz");
+    json_object_del(json_object_get(j, "counters"), "nevals"); /* the work the failed attempt did stays counted */
+    return j;
+}
+
+static void test_undo_events(void) {
+    json_t *sc = st_scene_preset("paper-base");
+    st_error e = {0};
+    st_sim *s = st_sim_new(sc, -1, &e), *t = st_sim_new(sc, -1, &e);
+    json_decref(sc);
+    CHECK(s && t, "paper-base built twice");
+    if (!s || !t) return;
+    st_sim_step(s, 24000, NULL, &e); /* 200 h: a full tissue, sloughing and divisions in many steps */
+    st_sim_step(t, 24000, NULL, &e);
+    json_t *tight = json_pack("{s:f}", "limits.movement_threshold", 1e-12),
+           *loose = json_pack("{s:f}", "limits.movement_threshold", 1.5);
+    int same = 1, failed = 1, with_events = 0, both = 0;
+    for (int k = 0; k < 800; k++) {
+        if (s->steps % ST_SORT_EVERY == 0) { /* the locality sort runs before a step's events and stays */
+            st_sim_step(s, 1, NULL, &e);
+            st_sim_step(t, 1, NULL, &e);
+            continue;
+        }
+        json_t *before = snap_novel(s);
+        long births = s->births_total, deaths = s->deaths_total;
+        int n = s->n;
+        st_status rc = st_sim_set(s, tight, &e);
+        if (!rc) rc = st_sim_step(s, 1, NULL, &e);
+        failed &= rc == ST_ERR_UNSTABLE;
+        st_sim_set(s, loose, &e);
+        json_t *after = snap_novel(s);
+        same &= json_equal(before, after);
+        json_decref(before);
+        json_decref(after);
+        st_sim_step(s, 1, NULL, &e);
+        st_sim_step(t, 1, NULL, &e);
+        with_events += s->births_total != births || s->deaths_total != deaths || s->n != n;
+        both += s->births_total != births && s->deaths_total != deaths; /* a daughter may take a sloughed slot */
+    }
+    CHECK(failed, "every forced attempt failed (unstable)");
+    CHECK(same, "each failed attempt left the state as it was");
+    CHECK(with_events >= 20 && both >= 3, "%d of the 800 steps had divisions or sloughing, %d both (the journal was "
+          "exercised)", with_events, both);
+    CHECK(s->n == t->n && !memcmp(s->pos, t->pos, sizeof(double) * 3 * (size_t)s->n) &&
+              !memcmp(s->id, t->id, sizeof(long long) * (size_t)s->n),
+          "the run with 800 undone attempts equals the run without them, bit for bit (%d cells)", s->n);
+    json_decref(tight);
+    json_decref(loose);
+    st_sim_free(s);
+    st_sim_free(t);
+}
+
 int main(void) {
     test_timing();
     test_placement();
@@ -437,5 +501,6 @@ int main(void) {
     test_pair_release();
     test_initial_ages();
     test_max_cells();
+    test_undo_events();
     return CHECK_DONE();
 }
