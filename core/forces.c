@@ -115,7 +115,7 @@ static int neighbour_bins(const st_sim *s, int bx, int by, int bz, int *out) {
 /* ----- pair forces ---------------------------------------------------------- */
 
 typedef struct {
-    double w, d, hw, hd, rc2;
+    double w, d, iw, id, rc2;
     int rep, adh, paper;
     double k, lfloor, alpha, gamma, c, ec;   /* ec = exp(-gamma c^2) */
     double m, ld;
@@ -127,10 +127,8 @@ typedef struct {
 
 ALWAYS_INLINE void pair(const st_sim *s, const double *pos, double *f, int i, int j, pctx *c, int mode) {
     double dx = pos[3 * j] - pos[3 * i], dy = pos[3 * j + 1] - pos[3 * i + 1], dz = pos[3 * j + 2] - pos[3 * i + 2];
-    if (dx > c->hw) dx -= c->w;
-    else if (dx < -c->hw) dx += c->w;
-    if (dy > c->hd) dy -= c->d;
-    else if (dy < -c->hd) dy += c->d;
+    dx = st_min_image(dx, c->w, c->iw);
+    dy = st_min_image(dy, c->d, c->id);
     double d2 = dx * dx + dy * dy + dz * dz;
     if (d2 >= c->rc2) return;
     c->npairs++;
@@ -217,8 +215,8 @@ static void ctx_init(const st_sim *s, pctx *c) {
     memset(c, 0, sizeof *c);
     c->w = p->width;
     c->d = p->depth;
-    c->hw = 0.5 * p->width;
-    c->hd = 0.5 * p->depth;
+    c->iw = 1.0 / p->width;
+    c->id = 1.0 / p->depth;
     c->rc2 = s->rc * s->rc;
     c->rep = p->has_repulsion;
     c->adh = p->has_adhesion;
@@ -311,7 +309,7 @@ double st_kernel_log(double x) { return fast_log(x); }
 /* ----- the pair kernel over the Verlet list: its parameters -------------- */
 
 typedef struct {
-    double w, d, hw, hd, rc2, k, lfloor, alpha, gamma, c, ec;
+    double w, d, rc2, k, lfloor, alpha, gamma, c, ec;
     int rep, adh, paper;
 } lawp;
 
@@ -539,7 +537,7 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     const int *restrict start = nl->start, *restrict nbr = nl->nbr;
     const int *restrict sib = s->sib;
     const int n = s->n;
-    lawp P = {c->w, c->d, c->hw, c->hd, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
+    lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
     long npairs = 0, clamps = 0, zero = 0;
     for (int i0 = 0; i0 < n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < n ? i0 + ST_SER_BLOCK : n;
@@ -580,7 +578,7 @@ long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
     plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
     pctx c;
     ctx_init(s, &c);
-    lawp P = {c.w, c.d, c.hw, c.hd, 1.0, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper};
+    lawp P = {c.w, c.d, 1.0, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper};
     long count = 0;
     for (int i0 = 0; i0 < s->n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < s->n ? i0 + ST_SER_BLOCK : s->n;
@@ -594,8 +592,8 @@ long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
             int j = s->sib[i];
             if (j > i) {
                 double dx[3] = {pos[3 * j] - pos[3 * i], pos[3 * j + 1] - pos[3 * i + 1], pos[3 * j + 2] - pos[3 * i + 2]};
-                dx[0] = dx[0] > c.hw ? dx[0] - c.w : (dx[0] < -c.hw ? dx[0] + c.w : dx[0]);
-                dx[1] = dx[1] > c.hd ? dx[1] - c.d : (dx[1] < -c.hd ? dx[1] + c.d : dx[1]);
+                dx[0] = st_min_image(dx[0], c.w, c.iw);
+                dx[1] = st_min_image(dx[1], c.d, c.id);
                 double d2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
                 if (d2 < 1.0) {
                     fn(ctx, i, j, dx, d2);
@@ -735,7 +733,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     job.s = s;
     job.pos = pos;
     job.f = f;
-    job.P = (lawp){c->w, c->d, c->hw, c->hd, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
+    job.P = (lawp){c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
     job.n = n;
     st_pool_run(s, threads, job.nch, par_pass1, &job);
     st_pool_run(s, threads, job.nch, par_pass2, &job);
@@ -787,10 +785,8 @@ static void rotational_forces(const st_sim *s, const double *pos, double *f) {
         int j = s->sib[i];
         if (j < 0 || s->type[i] != 1) continue; /* i is the daughter D, j the parent P */
         double vx = pos[3 * i] - pos[3 * j], vy = pos[3 * i + 1] - pos[3 * j + 1], vz = pos[3 * i + 2] - pos[3 * j + 2];
-        if (vx > 0.5 * w) vx -= w;
-        else if (vx < -0.5 * w) vx += w;
-        if (vy > 0.5 * dp) vy -= dp;
-        else if (vy < -0.5 * dp) vy += dp;
+        vx = st_min_image(vx, w, 1.0 / w);
+        vy = st_min_image(vy, dp, 1.0 / dp);
         double v2 = vx * vx + vy * vy + vz * vz;
         if (!(v2 > 0)) continue;
         double cz = vz / sqrt(v2);

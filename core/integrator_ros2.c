@@ -171,7 +171,6 @@ static int add_pair(st_sim *s, ws_t *w, int i, int j, const double dx[3], double
     return 0;
 }
 
-/* The minimum image of r_j - r_i; returns its squared length. */
 /* st_close_pairs' visitor: the stiff pairs from the kernel's packing. */
 typedef struct {
     st_sim *s;

@@ -137,7 +137,9 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 #define ST_NL_HFAST 0.5    /* allowance of the cells of a dividing pair, CD */
 #ifndef ST_NL_HSLOW
 #define ST_NL_HSLOW 0.08   /* allowance of the cells that moved less than ST_NL_SLOW since the last build, CD */
-#define ST_NL_SLOW 0.03   /* (0.08 and 0.03: 10% fewer candidates, 25% more builds on the filled tissue; docs/performance.md) */
+#endif
+#ifndef ST_NL_SLOW
+#define ST_NL_SLOW 0.03    /* (0.08 and 0.03: 10% fewer candidates, 25% more builds on the filled tissue; docs/performance.md) */
 #endif
 #define ST_NL_SLACK 4      /* free entries at the end of every row after a build (the repair inserts there) */
 #define ST_PAR_CHUNKS 16   /* parallel: fixed row chunks of the threaded kernel (never the thread count) */

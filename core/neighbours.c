@@ -104,7 +104,6 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
                                          const long long *rid, int n, double w, double d, double *e1, double *e2,
                                          int *bad) {
     const st_box8 box = st_box8_set(w, d);
-    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     const __m512i ix1 = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), ix2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
                   iy1 = _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), iy2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
                   iz1 = _mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0), iz2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 9, 12, 15);
@@ -119,8 +118,8 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
         __m512d dx = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a0, ix1, a1), ix2, a2),
                 dy = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a0, iy1, a1), iy2, a2),
                 dz = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a0, iz1, a1), iz2, a2);
-        dx = _mm512_sub_pd(dx, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dx, box.iw), near), box.w));
-        dy = _mm512_sub_pd(dy, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dy, box.id), near), box.d));
+        dx = st_min_image8(dx, box.w, box.iw);
+        dy = st_min_image8(dy, box.d, box.id);
         __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
         __m512d e = _mm512_sub_pd(_mm512_sqrt_pd(d2), _mm512_loadu_pd(h + i));
         b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) |
@@ -396,7 +395,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     const st_params *p = s->P;
     int n = s->n, old_n = nl->n;
     nl->n = -1;
-    double rc = s->rc, rl = rc + skin, w = p->width, d = p->depth, hw = 0.5 * w, hd = 0.5 * d;
+    double rc = s->rc, rl = rc + skin, w = p->width, d = p->depth;
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
     double hslow = ST_NL_HSLOW < 0.5 * skin ? ST_NL_HSLOW : 0.5 * skin;
     if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
@@ -413,8 +412,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
             double dx = pos[3 * i] - nl->ref[3 * i], dy = pos[3 * i + 1] - nl->ref[3 * i + 1],
                    dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.25 * skin;
-            dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);
-            dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);
+            dx = st_min_image(dx, w, 1.0 / w);
+            dy = st_min_image(dy, d, 1.0 / d);
             double m2 = dx * dx + dy * dy + dz * dz;
             fast = m2 > q * q;
             slow = m2 < ST_NL_SLOW * ST_NL_SLOW;
@@ -507,7 +506,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         int ne = xs[i + 1] - xs[i];
         if (len + ne + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
         for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
-        if (!sorted || ne || 0) len = sort_row(nl->nbr, start[i], len);
+        if (!sorted || ne) len = sort_row(nl->nbr, start[i], len);
         nl->stop[i] = (int)len;
         len += ST_NL_SLACK; /* room for the repair */
         nl->lim[i] = (int)len;
@@ -667,11 +666,11 @@ int st_nlist_update(st_sim *s, const double *pos) {
         if (found >= 0) map[found] = b;
     }
     double *ref = nl->ref, *h = nl->h, hfast = ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin;
-    const double w = nl->w, d = nl->d, hw = 0.5 * w, hd = 0.5 * d, rc = nl->rc;
-#define MIN_IMAGE(dx, dy)                                     \
-    do {                                                      \
-        dx = dx > hw ? dx - w : (dx < -hw ? dx + w : dx);     \
-        dy = dy > hd ? dy - d : (dy < -hd ? dy + d : dy);     \
+    const double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d, rc = nl->rc;
+#define MIN_IMAGE(dx, dy)                  \
+    do {                                   \
+        dx = st_min_image(dx, w, iw);      \
+        dy = st_min_image(dy, d, id_);     \
     } while (0)
     /* The list stays valid while the two largest excesses (movement since the
      * reference minus allowance) sum below 0, as in st_nlist_valid; a newborn

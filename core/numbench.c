@@ -39,6 +39,7 @@
 #include <gsl/gsl_cdf.h>
 
 #include "internal.h"
+#include "simd.h"
 #include "rosw.h"
 
 static double now_s(void) {
@@ -150,10 +151,8 @@ static void errors(run_t *r, const run_t *ref, double w, double d) {
     for (int i = 0; i < r->n; i++) {
         double e[3];
         for (int k = 0; k < 3; k++) e[k] = r->pos[3 * i + k] - ref->pos[3 * i + k];
-        if (e[0] > 0.5 * w) e[0] -= w;
-        else if (e[0] < -0.5 * w) e[0] += w;
-        if (e[1] > 0.5 * d) e[1] -= d;
-        else if (e[1] < -0.5 * d) e[1] += d;
+        e[0] = st_min_image(e[0], w, 1.0 / w);
+        e[1] = st_min_image(e[1], d, 1.0 / d);
         double c = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
         s2 += c;
         if (c > m2) m2 = c;

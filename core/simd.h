@@ -33,6 +33,12 @@ ST_AVX512 static inline st_box8 st_box8_set(double w, double d) {
     return b;
 }
 
+/* st_min_image lane by lane. */
+ST_AVX512 static inline __m512d st_min_image8(__m512d dx, __m512d w, __m512d iw) {
+    return _mm512_sub_pd(dx, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dx, iw), _MM_FROUND_TO_NEAREST_INT |
+                                                                                        _MM_FROUND_NO_EXC), w));
+}
+
 /* Lanes `live` of (x, y, z) - (xi, yi, zi), minimum image in x and y (as
  * st_min_image), into *dx, *dy, *dz; returns d^2 = (dx dx + dy dy) + dz dz.
  * Dead lanes read nothing and hold 0 - r_i. */
@@ -41,9 +47,8 @@ ST_AVX512 static inline __m512d st_sep8(__mmask8 live, const double *x, const do
                                         __m512d *dz_) {
     __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, x), xi), dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, y), yi),
             dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, z), zi);
-    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
-    dx = _mm512_sub_pd(dx, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dx, b->iw), near), b->w));
-    dy = _mm512_sub_pd(dy, _mm512_mul_pd(_mm512_roundscale_pd(_mm512_mul_pd(dy, b->id), near), b->d));
+    dx = st_min_image8(dx, b->w, b->iw);
+    dy = st_min_image8(dy, b->d, b->id);
     *dx_ = dx;
     *dy_ = dy;
     *dz_ = dz;
