@@ -58,6 +58,7 @@
  *
  * Work space: s->work vectors 1..7 (vector 0 is left to st_lambda_max); no
  * allocation. */
+#include <gsl/gsl_eigen.h>
 #include <math.h>
 #include <string.h>
 
@@ -132,23 +133,10 @@ double st_rho_power(st_sim *s, const double *pos, const double *f0, int iters, d
     return rho;
 }
 
-/* Eigenvalues of the symmetric tridiagonal matrix (a, b): a[0 .. k), b[j]
- * between rows j and j + 1: how many are below x (Sturm sequence). */
-static int sturm_below(const double *a, const double *b, int k, double x) {
-    int c = 0;
-    double q = 1;
-    for (int j = 0; j < k; j++) {
-        q = a[j] - x - (j ? b[j - 1] * b[j - 1] / q : 0);
-        if (q == 0) q = -1e-300; /* a pole: as just below */
-        c += q < 0;
-    }
-    return c;
-}
-
 /* Lanczos for the spectral radius of a symmetric force Jacobian J at pos:
  * k products J v ~ (F(pos + delta v) - F(pos)) / delta (as st_rho_power), the
- * tridiagonal T_k, and the larger magnitude of its extreme eigenvalues (by
- * bisection of the Sturm count), which approach rho(J) from below much faster
+ * tridiagonal T_k, and the larger magnitude of its extreme eigenvalues
+ * (gsl_eigen_symm on the k x k matrix), which approach rho(J) from below much faster
  * than a power iteration's (the stats' stability_margin_est). v: the start
  * vector (any scale), x, f1, u: scratch (3n each). Returns 0 for no forces. */
 double st_rho_lanczos(st_sim *s, const double *pos, const double *f0, int k, double *v, double *x, double *f1,
@@ -186,22 +174,20 @@ double st_rho_lanczos(st_sim *s, const double *pos, const double *f0, int k, dou
         }
     }
     if (!m) return 0;
-    double lo = INFINITY, hi = -INFINITY; /* Gershgorin interval of T */
+    double T[ST_RHO_LANCZOS_MAX * ST_RHO_LANCZOS_MAX] = {0}, ev[ST_RHO_LANCZOS_MAX];
     for (int j = 0; j < m; j++) {
-        double r = (j ? fabs(b[j - 1]) : 0) + (j + 1 < m ? fabs(b[j]) : 0);
-        lo = a[j] - r < lo ? a[j] - r : lo;
-        hi = a[j] + r > hi ? a[j] + r : hi;
+        T[j * m + j] = a[j];
+        if (j + 1 < m) T[j * m + j + 1] = T[(j + 1) * m + j] = b[j];
     }
-    double l0 = lo, h0 = hi, l1 = lo, h1 = hi; /* the smallest in [l0, h0], the largest in [l1, h1] */
-    for (int it = 0; it < 100; it++) {
-        double c0 = 0.5 * (l0 + h0), c1 = 0.5 * (l1 + h1);
-        if (sturm_below(a, b, m, c0) >= 1) h0 = c0;
-        else l0 = c0;
-        if (sturm_below(a, b, m, c1) >= m) h1 = c1;
-        else l1 = c1;
-    }
-    double t0 = fabs(0.5 * (l0 + h0)), t1 = fabs(0.5 * (l1 + h1));
-    return t0 > t1 ? t0 : t1;
+    gsl_matrix_view A = gsl_matrix_view_array(T, (size_t)m, (size_t)m);
+    gsl_vector_view E = gsl_vector_view_array(ev, (size_t)m);
+    gsl_eigen_symm_workspace *ws = gsl_eigen_symm_alloc((size_t)m); /* a few hundred bytes, once per sample */
+    if (!ws) return 0;
+    int rc = gsl_eigen_symm(&A.matrix, &E.vector, ws);
+    gsl_eigen_symm_free(ws);
+    double rho = 0;
+    for (int j = 0; rc == GSL_SUCCESS && j < m; j++) rho = fabs(ev[j]) > rho ? fabs(ev[j]) : rho;
+    return rho;
 }
 
 /* Stages for a sub-step h at spectral radius rho. */
