@@ -119,6 +119,7 @@ typedef struct {
     int rep, adh, paper;
     double k, lfloor, alpha, gamma, c, ec;   /* ec = exp(-gamma c^2) */
     double m, ld;
+    const st_adh_table *tab;                  /* the adhesion law as a table, or NULL: the formula */
     long npairs, clamps, zero;
     double *lam;                              /* per-cell stiffness sums (mode 1) */
     st_pair_fn fn;                            /* visitor (mode 2) */
@@ -229,6 +230,7 @@ static void ctx_init(const st_sim *s, pctx *c) {
     c->ec = exp(-p->gamma * c->c * c->c);
     c->m = p->m;
     c->ld = p->spring_length;
+    c->tab = s->adh.ready && s->adh.deg >= 0 ? &s->adh : NULL;
 }
 
 /* ----- fast exp and log for the kernel ---------------------------------------
@@ -311,6 +313,7 @@ double st_kernel_log(double x) { return fast_log(x); }
 typedef struct {
     double w, d, rc2, k, lfloor, alpha, gamma, c, ec;
     int rep, adh, paper;
+    const st_adh_table *tab; /* NULL: the adhesion formula */
 } lawp;
 
 typedef struct { long npairs, clamps, zero; } lawc;
@@ -378,9 +381,10 @@ static long law_rep(long m, double *restrict X, double *restrict Y, double *rest
     return clamps;
 }
 
-/* Adhesion, l = 1, 1 <= d < rc: as law_rep. */
+/* Adhesion, l = 1, 1 <= d < rc: as law_rep. The formula: a square root,
+ * a division and two exps per pair (scenes whose law the table cannot fit). */
 KERNEL_CLONES
-static void law_adh(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
+static void law_adh_formula(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
     const double alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
     const int paper = P->paper;
     for (long k = 0; k < m; k++) {
@@ -393,6 +397,70 @@ static void law_adh(long m, double *restrict X, double *restrict Y, double *rest
         Y[k] = g * Y[k];
         Z[k] = g * Z[k];
     }
+}
+
+/* The table (adhesion_table.c): g/d = u^2 H(u), u = d^2 - 1, by
+ * st_adh_eval; no square root, division or exp. */
+KERNEL_CLONES
+static void law_adh_table(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                          const st_adh_table *restrict t) {
+    for (long k = 0; k < m; k++) {
+        double g = st_adh_eval(t, X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]);
+        X[k] = g * X[k];
+        Y[k] = g * Y[k];
+        Z[k] = g * Z[k];
+    }
+}
+
+#if ST_HAVE_AVX512
+/* The same with AVX-512, 8 pairs at a time: the piece's coefficients picked
+ * from the table's two halves by vpermt2pd (the piece index in the low bits
+ * of floor(s) + 2^52), the operations of st_adh_eval lane by lane, so the
+ * same bits. */
+ST_AVX512 static void law_adh_table_avx512(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                                           const st_adh_table *restrict t) {
+    const int D = t->deg;
+    const __m512d one = _mm512_set1_pd(1.0), two = _mm512_set1_pd(2.0), iw = _mm512_set1_pd(t->iw),
+                  top = _mm512_set1_pd(ST_ADH_PIECES - 1), sh = _mm512_set1_pd(0x1p52);
+    const double *co = &t->co[0][0];
+    for (long k = 0; k < m; k += 8) {
+        __mmask8 live = st_live8(m - k);
+        __m512d x = _mm512_maskz_loadu_pd(live, X + k), y = _mm512_maskz_loadu_pd(live, Y + k),
+                z = _mm512_maskz_loadu_pd(live, Z + k);
+        __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)), _mm512_mul_pd(z, z));
+        __m512d u = _mm512_sub_pd(d2, one), s = _mm512_mul_pd(u, iw);
+        __m512d fl = _mm512_min_pd(_mm512_roundscale_pd(s, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC), top);
+        __m512i idx = _mm512_castpd_si512(_mm512_add_pd(fl, sh));
+        __m512d tt = _mm512_fmsub_pd(two, _mm512_sub_pd(s, fl), one);
+        const double *c = co + D * ST_ADH_PIECES;
+        __m512d h = _mm512_permutex2var_pd(_mm512_loadu_pd(c), idx, _mm512_loadu_pd(c + 8));
+        for (int q = D - 1; q >= 0; q--) {
+            c = co + q * ST_ADH_PIECES;
+            h = _mm512_fmadd_pd(h, tt, _mm512_permutex2var_pd(_mm512_loadu_pd(c), idx, _mm512_loadu_pd(c + 8)));
+        }
+        __m512d g = _mm512_mul_pd(_mm512_mul_pd(u, u), h);
+        _mm512_mask_storeu_pd(X + k, live, _mm512_mul_pd(g, x));
+        _mm512_mask_storeu_pd(Y + k, live, _mm512_mul_pd(g, y));
+        _mm512_mask_storeu_pd(Z + k, live, _mm512_mul_pd(g, z));
+    }
+}
+#endif
+
+static int law_vec = -1; /* the AVX-512 table law: 1, or the clones: 0; -1 = not yet picked */
+
+static void law_adh(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
+    if (!P->tab) {
+        law_adh_formula(m, X, Y, Z, P);
+        return;
+    }
+#if ST_HAVE_AVX512
+    if (law_vec < 0) law_vec = st_avx512_usable(); /* the same value every time: a benign race */
+    if (law_vec) {
+        law_adh_table_avx512(m, X, Y, Z, P->tab);
+        return;
+    }
+#endif
+    law_adh_table(m, X, Y, Z, P->tab);
 }
 
 /* A, scalar: rows i0 .. i1 - 1. Appends to both lists at every candidate and
@@ -496,6 +564,9 @@ static pack_fn pack;
 
 void st_kernel_use_scalar(int on) {
     pack = on ? pack_scalar : pack_pick();
+#if ST_HAVE_AVX512
+    law_vec = on ? 0 : st_avx512_usable();
+#endif
     st_nlist_use_scalar(on);
 }
 
@@ -537,7 +608,7 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     const int *restrict start = nl->start, *restrict nbr = nl->nbr;
     const int *restrict sib = s->sib;
     const int n = s->n;
-    lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
+    lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
     long npairs = 0, clamps = 0, zero = 0;
     for (int i0 = 0; i0 < n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < n ? i0 + ST_SER_BLOCK : n;
@@ -578,7 +649,7 @@ long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
     plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
     pctx c;
     ctx_init(s, &c);
-    lawp P = {c.w, c.d, 1.0, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper};
+    lawp P = {c.w, c.d, 1.0, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper, NULL};
     long count = 0;
     for (int i0 = 0; i0 < s->n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < s->n ? i0 + ST_SER_BLOCK : s->n;
@@ -733,7 +804,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     job.s = s;
     job.pos = pos;
     job.f = f;
-    job.P = (lawp){c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper};
+    job.P = (lawp){c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
     job.n = n;
     st_pool_run(s, threads, job.nch, par_pass1, &job);
     st_pool_run(s, threads, job.nch, par_pass2, &job);
@@ -807,6 +878,7 @@ static void rotational_forces(const st_sim *s, const double *pos, double *f) {
 
 void st_rhs(st_sim *s, const double *pos, double *vel) {
     const st_params *p = s->P;
+    st_adh_table_set(&s->adh, p, s->rc); /* a no-op unless the parameters changed */
     memset(vel, 0, sizeof(double) * 3 * (size_t)s->n);
     s->nevals++;
     if (p->has_repulsion || p->has_adhesion) {

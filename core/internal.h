@@ -210,6 +210,39 @@ typedef struct st_checkpoint {
     gsl_rng *rng;
 } st_checkpoint;
 
+/* ===== The kernel's adhesion law as a table (adhesion_table.c) =========== */
+
+#define ST_ADH_PIECES 16     /* equal pieces of u = d^2 - 1 in [0, rc^2 - 1) */
+#define ST_ADH_MAXDEG 16
+
+/* g(d)/d of the adhesive pairs (rest length 1) as u^2 H(u), H a polynomial
+ * of degree deg per piece (monomials in t in [-1, 1]); deg = -1: the formula
+ * (no degree fits). Set from the phase's parameters by st_adh_table_set;
+ * depends only on alpha, gamma, the form and rc (not snapshotted: rebuilt). */
+typedef struct {
+    double alpha, gamma, rc2;
+    int paper, ready, deg;
+    double iw;               /* ST_ADH_PIECES / (rc^2 - 1) */
+    double co[ST_ADH_MAXDEG + 1][ST_ADH_PIECES]; /* co[m][k]: t^m in piece k */
+} st_adh_table;
+
+void st_adh_table_set(st_adh_table *t, const st_params *p, double rc);
+/* Tests: the worst error over 10^5 points (absolute over max |g/d|; *rel,
+ * relative where |g/d| > 1e-6 max), and the law in long double. */
+double st_adh_table_error(const st_adh_table *t, double *rel);
+double st_adh_exact(const st_adh_table *t, double d2);
+
+/* g(d)/d at 1 <= d^2 < rc^2 with the table (deg >= 0), with the operations
+ * of the kernel's vector version (forces.c), so the same bits. */
+static inline double st_adh_eval(const st_adh_table *t, double d2) {
+    double u = d2 - 1.0, s = u * t->iw, fl = floor(s);
+    fl = fl < ST_ADH_PIECES - 1 ? fl : ST_ADH_PIECES - 1;
+    const double *c = &t->co[0][0] + (int)fl;
+    double x = fma(2.0, s - fl, -1.0), h = c[t->deg * ST_ADH_PIECES];
+    for (int m = t->deg - 1; m >= 0; m--) h = fma(h, x, c[m * ST_ADH_PIECES]);
+    return (u * u) * h;
+}
+
 /* ===== The simulation ==================================================== */
 
 struct st_sim {
@@ -252,6 +285,9 @@ struct st_sim {
     /* Verlet neighbour list of the pair forces (performance only: the forces do
      * not depend on when it was built; see neighbours.c). Not snapshotted. */
     st_nlist nl;
+
+    /* The kernel's adhesion law for the current phase (adhesion_table.c). */
+    st_adh_table adh;
 
     /* Random numbers. */
     gsl_rng *rng;

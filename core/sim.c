@@ -31,6 +31,7 @@ static void set_phase(st_sim *s, int k) {
     s->phase = k;
     s->P = &s->phases[k].p;
     s->rc = s->P->has_adhesion ? 2.0 : 1.0;
+    st_adh_table_set(&s->adh, s->P, s->rc);
 }
 
 void st_sim_wrap(st_sim *s, double *pos) {

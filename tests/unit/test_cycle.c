@@ -458,8 +458,10 @@ static void test_undo_events(void) {
     st_sim_step(t, 24000, NULL, &e);
     json_t *tight = json_pack("{s:f}", "limits.movement_threshold", 1e-12),
            *loose = json_pack("{s:f}", "limits.movement_threshold", 1.5);
-    int same = 1, failed = 1, with_events = 0, both = 0;
-    for (int k = 0; k < 800; k++) {
+    int same = 1, failed = 1, with_events = 0, both = 0, k;
+    /* 800 attempts, and on until 3 of them had both events (a trajectory
+     * changed at round-off has them at other steps), at most 4000. */
+    for (k = 0; k < 4000 && (k < 800 || both < 3 || with_events < 20); k++) {
         if (s->steps % ST_SORT_EVERY == 0) { /* the locality sort runs before a step's events and stays */
             st_sim_step(s, 1, NULL, &e);
             st_sim_step(t, 1, NULL, &e);
@@ -483,11 +485,11 @@ static void test_undo_events(void) {
     }
     CHECK(failed, "every forced attempt failed (unstable)");
     CHECK(same, "each failed attempt left the state as it was");
-    CHECK(with_events >= 20 && both >= 3, "%d of the 800 steps had divisions or sloughing, %d both (the journal was "
-          "exercised)", with_events, both);
+    CHECK(with_events >= 20 && both >= 3, "%d of the %d steps had divisions or sloughing, %d both (the journal was "
+          "exercised)", with_events, k, both);
     CHECK(s->n == t->n && !memcmp(s->pos, t->pos, sizeof(double) * 3 * (size_t)s->n) &&
               !memcmp(s->id, t->id, sizeof(long long) * (size_t)s->n),
-          "the run with 800 undone attempts equals the run without them, bit for bit (%d cells)", s->n);
+          "the run with forced failures over %d steps equals the run without them, bit for bit (%d cells)", k, s->n);
     json_decref(tight);
     json_decref(loose);
     st_sim_free(s);

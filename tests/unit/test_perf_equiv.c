@@ -93,6 +93,10 @@ static double urand(unsigned long long *st) {
 
 /* A dense random packing: n cells in a w x w x h box (periodic x, y), a few
  * dividing pairs, a near-coincident pair and an exactly coincident one. */
+/* The adhesion law of dense_packing's scenes (check_adh_table varies it). */
+static double dp_alpha = 0.02, dp_gamma = 7.0;
+static const char *dp_form = "reference";
+
 static st_sim *dense_packing(int n, double w, double h, unsigned long long seed) {
     json_t *list = json_array();
     unsigned long long st = seed;
@@ -124,10 +128,10 @@ static st_sim *dense_packing(int n, double w, double h, unsigned long long seed)
         json_object_set(b, "y", json_object_get(a, "y"));
         json_object_set(b, "z", json_object_get(a, "z"));
     }
-    json_t *scene = json_pack("{s:s, s:i, s:{s:f, s:f, s:f}, s:{s:o}, s:{s:{s:f}, s:{s:f, s:f}}, s:{s:f}, s:{s:i}}",
+    json_t *scene = json_pack("{s:s, s:i, s:{s:f, s:f, s:f}, s:{s:o}, s:{s:{s:f}, s:{s:f, s:f, s:s}}, s:{s:f}, s:{s:i}}",
                               "name", "perf-equiv", "seed", 3, "domain", "width", w, "depth", w, "height", 40.0, "cells",
-                              "list", list, "forces", "repulsion", "k", 15.0, "adhesion", "alpha", 0.02, "gamma", 7.0,
-                              "cycle", "m", 1.0, "limits", "max_cells", 100000);
+                              "list", list, "forces", "repulsion", "k", 15.0, "adhesion", "alpha", dp_alpha, "gamma",
+                              dp_gamma, "form", dp_form, "cycle", "m", 1.0, "limits", "max_cells", 100000);
     st_error e = {0};
     st_sim *s = st_sim_new(scene, -1, &e);
     if (!s) fprintf(stderr, "dense_packing: %s (%s)\n", e.message, e.field);
@@ -481,8 +485,65 @@ static void check_min_image(void) {
           "min image: two periods out, the nearest image (%g, %g)", st_min_image(16.0, w, iw), st_min_image(-23.0, w, iw));
 }
 
+/* The kernel's adhesion law is a fitted table (core/adhesion_table.c): within
+ * 1e-15 of max |g/d| and 1e-14 relative of the law in long double, tighter
+ * than the formula in double (which loses digits to cancellation near d = 1),
+ * for the shapes a scene may take; a law no degree fits keeps the formula;
+ * either way the kernel agrees with the brute-force reference. */
+static void check_adh_table(void) {
+    const double gammas[] = {0.5, 2.0, 7.0, 15.0};
+    const char *forms[] = {"reference", "paper"};
+    for (int f = 0; f < 2; f++)
+        for (int g = 0; g < 4; g++) {
+            dp_gamma = gammas[g];
+            dp_form = forms[f];
+            st_sim *s = dense_packing(300, 6.0, 8.0, 99 + g);
+            if (!s) continue;
+            const st_adh_table *t = &s->adh;
+            double rel = 0, err = st_adh_table_error(t, &rel), ferr = 0, frel = 0, gmax = 0;
+            /* The formula in double (the test's reference law), on the same grid. */
+            for (int pass = 0; pass < 2; pass++)
+                for (int i = 0; i < 100000; i++) {
+                    double d2 = 1.0 + 3.0 * (i + 0.5) / 100000, d = sqrt(d2), sep = d - 1;
+                    double b = f ? sep : 2 * sep, ex = st_adh_exact(t, d2), fo = -dp_alpha * ref_f(b, dp_gamma) / d;
+                    if (pass == 0) gmax = fmax(gmax, fabs(ex));
+                    else {
+                        ferr = fmax(ferr, fabs(fo - ex) / gmax);
+                        if (fabs(ex) > 1e-6 * gmax) frel = fmax(frel, fabs(fo - ex) / fabs(ex));
+                    }
+                }
+            CHECK(t->deg >= 6 && t->deg <= ST_ADH_MAXDEG && err <= 1e-15 && rel <= 1e-14 && err < ferr && rel < frel,
+                  "adhesion table, gamma %g, %s form: degree %d, error %.2e of max |g/d|, %.2e relative (the formula "
+                  "in double: %.2e, %.2e)",
+                  dp_gamma, dp_form, t->deg, err, rel, ferr, frel);
+            if (g == 1 || g == 3) {
+                char what[64];
+                snprintf(what, sizeof what, "table law, gamma %g, %s form", dp_gamma, dp_form);
+                check_equivalence(s, what);
+            }
+            st_sim_free(s);
+        }
+    dp_gamma = 60.0; /* too narrow for degree 16 on 16 pieces: the formula */
+    dp_form = "reference";
+    st_sim *s = dense_packing(300, 6.0, 8.0, 7);
+    if (s) {
+        CHECK(s->adh.deg == -1, "adhesion gamma 60: no table fits, the kernel keeps the formula (degree %d)", s->adh.deg);
+        check_equivalence(s, "formula law, gamma 60");
+        st_sim_free(s);
+    }
+    dp_gamma = 7.0;
+    dp_alpha = 0.0;
+    s = dense_packing(300, 6.0, 8.0, 8);
+    if (s) {
+        CHECK(s->adh.deg == 0, "adhesion alpha 0: a table of zeros (degree %d)", s->adh.deg);
+        st_sim_free(s);
+    }
+    dp_alpha = 0.02;
+}
+
 int main(void) {
     check_exp_log();
+    check_adh_table();
     check_min_image();
     check_list_margin();
     /* A hand-built dense random packing, overlaps included. */
