@@ -92,6 +92,7 @@ static void fit(st_adh_table *t, int D, double w) {
             memcpy(T1, T2, sizeof T1);
         }
         for (int m = 0; m <= ST_ADH_MAXDEG; m++) t->co[m][k] = m < N ? (double)mono[m] : 0.0;
+        for (int m = 0; m < ST_ADH_MAXDEG + 4; m++) t->coT[k][m] = m < N ? (double)mono[m] : 0.0;
     }
 }
 

@@ -446,17 +446,100 @@ ST_AVX512 static void law_adh_table_avx512(long m, double *restrict X, double *r
 }
 #endif
 
-static int law_vec = -1; /* the AVX-512 table law: 1, or the clones: 0; -1 = not yet picked */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#define ST_HAVE_AVX2 1
+/* The same with AVX2 (no two-table permute there, and gathers are slow): the
+ * four lanes' pieces read as rows of the transposed table coT, four
+ * coefficients at a time, transposed 4 x 4 into registers; the rows are
+ * zero above deg, and fma(0, t, c) = c, so Horner from coefficient 4G + 3
+ * down gives the bits of st_adh_eval; the tail by st_adh_eval. */
+__attribute__((target("avx2,fma"))) static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y,
+                                                                   double *restrict Z, const st_adh_table *restrict t) {
+    const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), iw = _mm256_set1_pd(t->iw),
+                  top = _mm256_set1_pd(ST_ADH_PIECES - 1);
+    const int G = t->deg / 4;
+    long k = 0;
+    for (; k + 4 <= m; k += 4) {
+        __m256d x = _mm256_loadu_pd(X + k), y = _mm256_loadu_pd(Y + k), z = _mm256_loadu_pd(Z + k);
+        __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
+        __m256d u = _mm256_sub_pd(d2, one), s = _mm256_mul_pd(u, iw);
+        __m256d fl = _mm256_min_pd(_mm256_floor_pd(s), top);
+        __m256d tt = _mm256_fmsub_pd(two, _mm256_sub_pd(s, fl), one);
+        __m128i ki = _mm256_cvttpd_epi32(fl);
+        const double *r0 = t->coT[_mm_extract_epi32(ki, 0)], *r1 = t->coT[_mm_extract_epi32(ki, 1)],
+                     *r2 = t->coT[_mm_extract_epi32(ki, 2)], *r3 = t->coT[_mm_extract_epi32(ki, 3)];
+        __m256d h = _mm256_setzero_pd();
+        for (int g = G; g >= 0; g--) {
+            __m256d a = _mm256_loadu_pd(r0 + 4 * g), b = _mm256_loadu_pd(r1 + 4 * g), c = _mm256_loadu_pd(r2 + 4 * g),
+                    d = _mm256_loadu_pd(r3 + 4 * g);
+            __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b), t2 = _mm256_unpacklo_pd(c, d),
+                    t3 = _mm256_unpackhi_pd(c, d);
+            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x31));
+            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x31));
+            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x20));
+            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x20));
+        }
+        __m256d g = _mm256_mul_pd(_mm256_mul_pd(u, u), h);
+        _mm256_storeu_pd(X + k, _mm256_mul_pd(g, x));
+        _mm256_storeu_pd(Y + k, _mm256_mul_pd(g, y));
+        _mm256_storeu_pd(Z + k, _mm256_mul_pd(g, z));
+    }
+    for (; k < m; k++) {
+        double g = st_adh_eval(t, X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]);
+        X[k] = g * X[k];
+        Y[k] = g * Y[k];
+        Z[k] = g * Z[k];
+    }
+}
+#else
+#define ST_HAVE_AVX2 0
+#endif
+
+/* The table law's path: 2 AVX-512, 1 AVX2, 0 the portable clones; -1 = not
+ * yet picked. */
+static int law_vec = -1;
+
+static int law_pick(void) {
+#if ST_HAVE_AVX512
+    if (st_avx512_usable()) return 2;
+#endif
+#if ST_HAVE_AVX2
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return 1;
+#endif
+    return 0;
+}
+
+int st_kernel_adh_path(const st_adh_table *t, long m, double *X, double *Y, double *Z, int path) {
+    if (t->deg < 0) return -1;
+    if (path == 0) law_adh_table(m, X, Y, Z, t);
+#if ST_HAVE_AVX2
+    else if (path == 1 && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))
+        law_adh_table_avx2(m, X, Y, Z, t);
+#endif
+#if ST_HAVE_AVX512
+    else if (path == 2 && __builtin_cpu_supports("avx512f"))
+        law_adh_table_avx512(m, X, Y, Z, t);
+#endif
+    else
+        return -1;
+    return 0;
+}
 
 static void law_adh(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
     if (!P->tab) {
         law_adh_formula(m, X, Y, Z, P);
         return;
     }
+    if (law_vec < 0) law_vec = law_pick(); /* the same value every time: a benign race */
 #if ST_HAVE_AVX512
-    if (law_vec < 0) law_vec = st_avx512_usable(); /* the same value every time: a benign race */
-    if (law_vec) {
+    if (law_vec == 2) {
         law_adh_table_avx512(m, X, Y, Z, P->tab);
+        return;
+    }
+#endif
+#if ST_HAVE_AVX2
+    if (law_vec == 1) {
+        law_adh_table_avx2(m, X, Y, Z, P->tab);
         return;
     }
 #endif
@@ -564,9 +647,7 @@ static pack_fn pack;
 
 void st_kernel_use_scalar(int on) {
     pack = on ? pack_scalar : pack_pick();
-#if ST_HAVE_AVX512
-    law_vec = on ? 0 : st_avx512_usable();
-#endif
+    law_vec = on ? 0 : law_pick();
     st_nlist_use_scalar(on);
 }
 

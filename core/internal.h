@@ -224,6 +224,7 @@ typedef struct {
     int paper, ready, deg;
     double iw;               /* ST_ADH_PIECES / (rc^2 - 1) */
     double co[ST_ADH_MAXDEG + 1][ST_ADH_PIECES]; /* co[m][k]: t^m in piece k */
+    double coT[ST_ADH_PIECES][ST_ADH_MAXDEG + 4]; /* the same, by piece, zeros above deg (AVX2 path) */
 } st_adh_table;
 
 void st_adh_table_set(st_adh_table *t, const st_params *p, double rc);
@@ -231,6 +232,10 @@ void st_adh_table_set(st_adh_table *t, const st_params *p, double rc);
  * relative where |g/d| > 1e-6 max), and the law in long double. */
 double st_adh_table_error(const st_adh_table *t, double *rel);
 double st_adh_exact(const st_adh_table *t, double d2);
+/* Tests: the kernel's table law over m pairs (X, Y, Z: r_j - r_i in, the
+ * force on i out) by path 0 (portable C), 1 (AVX2) or 2 (AVX-512); -1 where
+ * this CPU or build lacks the path. */
+int st_kernel_adh_path(const st_adh_table *t, long m, double *X, double *Y, double *Z, int path);
 
 /* g(d)/d at 1 <= d^2 < rc^2 with the table (deg >= 0), with the operations
  * of the kernel's vector version (forces.c), so the same bits. */

@@ -516,6 +516,30 @@ static void check_adh_table(void) {
                   "adhesion table, gamma %g, %s form: degree %d, error %.2e of max |g/d|, %.2e relative (the formula "
                   "in double: %.2e, %.2e)",
                   dp_gamma, dp_form, t->deg, err, rel, ferr, frel);
+            { /* every path of the table law: the same bits (4099 pairs: the vector tails too) */
+                long m = 4099;
+                double *V[3][3];
+                int have[3];
+                unsigned long long st = 4242 + g;
+                for (int q = 0; q < 3; q++)
+                    for (int c = 0; c < 3; c++) V[q][c] = malloc(sizeof(double) * (size_t)m);
+                for (long i = 0; i < m; i++) {
+                    double d = 1.0 + 0.9999999 * urand(&st), a = 6.283185307179586 * urand(&st), c = 2 * urand(&st) - 1;
+                    double r[3] = {d * sqrt(1 - c * c) * cos(a), d * sqrt(1 - c * c) * sin(a), d * c};
+                    if (i < 34) r[0] = 1.0 + i * (3.0 / 32) / 2.5, r[1] = r[2] = 0; /* near the pieces' ends */
+                    for (int q = 0; q < 3; q++)
+                        for (int k = 0; k < 3; k++) V[q][k][i] = r[k];
+                }
+                for (int q = 0; q < 3; q++) have[q] = st_kernel_adh_path(t, m, V[q][0], V[q][1], V[q][2], q) == 0;
+                int same = have[0];
+                for (int q = 1; q < 3; q++)
+                    if (have[q])
+                        for (int k = 0; k < 3; k++) same &= !memcmp(V[0][k], V[q][k], sizeof(double) * (size_t)m);
+                CHECK(same, "adhesion table, gamma %g, %s form: the C, AVX2 and AVX-512 laws give the same bits "
+                      "(%d of the vector paths on this CPU)", dp_gamma, dp_form, have[1] + have[2]);
+                for (int q = 0; q < 3; q++)
+                    for (int c = 0; c < 3; c++) free(V[q][c]);
+            }
             if (g == 1 || g == 3) {
                 char what[64];
                 snprintf(what, sizeof what, "table law, gamma %g, %s form", dp_gamma, dp_form);
