@@ -78,9 +78,11 @@ static inline void top2(double e, double *e1, double *e2) {
 
 /* The validity test's pass over cells [i0, n): the two largest excesses
  * into *e1 >= *e2 (merged with what they hold); *bad when a position is NaN
- * or a slot holds another cell than at the build. */
+ * or (skip = 0) a slot holds another cell than at the build. skip = 1 (the
+ * repair): such slots are left out instead (excess -inf). */
 static void excess_top2(const double *pos, const double *ref, const double *h, const long long *id,
-                        const long long *rid, int i0, int n, double w, double d, double *e1, double *e2, int *bad) {
+                        const long long *rid, int i0, int n, double w, double d, int skip, double *e1, double *e2,
+                        int *bad) {
     const double iw = 1.0 / w, id_ = 1.0 / d;
     int b = 0;
     for (int i = i0; i < n; i++) {
@@ -88,10 +90,11 @@ static void excess_top2(const double *pos, const double *ref, const double *h, c
         dx = st_min_image(dx, w, iw);
         dy = st_min_image(dy, d, id_);
         double e = sqrt(dx * dx + dy * dy + dz * dz) - h[i];
+        int other = id[i] != rid[i];
         /* e != e: a NaN position forces a rebuild, whose binning clamps it,
          * and the guard rejects the step anyway. */
-        b |= (e != e) | (id[i] != rid[i]);
-        top2(e, e1, e2);
+        b |= (e != e) | (other & !skip);
+        top2(skip && other ? -INFINITY : e, e1, e2);
     }
     *bad |= b;
 }
@@ -101,8 +104,8 @@ static void excess_top2(const double *pos, const double *ref, const double *h, c
  * permutes; each lane keeps its own two largest, merged at the end), the
  * tail by excess_top2: the same excesses, so the same two largest. */
 ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, const double *h, const long long *id,
-                                         const long long *rid, int n, double w, double d, double *e1, double *e2,
-                                         int *bad) {
+                                         const long long *rid, int n, double w, double d, int skip, double *e1,
+                                         double *e2, int *bad) {
     const st_box8 box = st_box8_set(w, d);
     const __m512i ix1 = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), ix2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
                   iy1 = _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), iy2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
@@ -122,8 +125,9 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
         dy = st_min_image8(dy, box.d, box.id);
         __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
         __m512d e = _mm512_sub_pd(_mm512_sqrt_pd(d2), _mm512_loadu_pd(h + i));
-        b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) |
-             _mm512_cmpneq_epi64_mask(_mm512_loadu_si512(id + i), _mm512_loadu_si512(rid + i));
+        __mmask8 other = _mm512_cmpneq_epi64_mask(_mm512_loadu_si512(id + i), _mm512_loadu_si512(rid + i));
+        b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) | (skip ? 0 : other);
+        if (skip) e = _mm512_mask_mov_pd(e, other, _mm512_set1_pd(-INFINITY));
         m2 = _mm512_max_pd(m2, _mm512_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
         m1 = _mm512_max_pd(m1, e);
     }
@@ -131,26 +135,32 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
     _mm512_storeu_pd(l1, m1);
     _mm512_storeu_pd(l2, m2);
     for (int k = 0; k < 8; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
-    excess_top2(pos, ref, h, id, rid, i, n, w, d, e1, e2, bad);
+    excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad);
     *bad |= b != 0;
 }
 #endif
 
-int st_nlist_valid(const st_sim *s, const double *pos) {
-    const st_nlist *nl = &s->nl;
-    if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
-    const double *ref = nl->ref, *h = nl->h;
-    const long long *rid = nl->ref_id, *id = s->id;
-    int n = s->n, bad = 0;
-    double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses, one vectorised pass */
+/* The two largest excesses of cells [0, n) into *e1 >= *e2, vectorised
+ * where the CPU can (the same values either way); see excess_top2. */
+static void excess_pass(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
+                        double *e2, int *bad) {
 #if ST_HAVE_AVX512
     static int vec = -1; /* the same value every time: a benign race */
     if (vec < 0) vec = st_avx512_usable();
-    if (vec) excess_top2_avx512(pos, ref, h, id, rid, n, nl->w, nl->d, &e1, &e2, &bad);
-    else excess_top2(pos, ref, h, id, rid, 0, n, nl->w, nl->d, &e1, &e2, &bad);
-#else
-    excess_top2(pos, ref, h, id, rid, 0, n, nl->w, nl->d, &e1, &e2, &bad);
+    if (vec) {
+        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad);
+        return;
+    }
 #endif
+    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad);
+}
+
+int st_nlist_valid(const st_sim *s, const double *pos) {
+    const st_nlist *nl = &s->nl;
+    if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
+    int bad = 0;
+    double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses, one vectorised pass */
+    excess_pass(nl, pos, s->id, s->n, 0, &e1, &e2, &bad);
     return !bad && e1 + e2 < 0;
 }
 
@@ -685,11 +695,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
         bad |= !(e_ == e_);                                         \
         top2(e_, &e1, &e2);                                         \
     } while (0)
-        for (int i = 0; i < mn; i++) {
-            if (id[i] != rid[i]) continue;
-            double dx = pos[3 * i] - ref[3 * i], dy = pos[3 * i + 1] - ref[3 * i + 1], dz = pos[3 * i + 2] - ref[3 * i + 2];
-            EXCESS(dx, dy, dz, h[i]);
-        }
+        excess_pass(nl, pos, id, mn, 1, &e1, &e2, &bad); /* the cells in their old slots */
         for (int p = 0; p < ncn; p++) {
             int b = cn[p], o = src[p];
             double dx = 0, dy = 0, dz = 0, hh = hfast;
@@ -706,8 +712,9 @@ int st_nlist_update(st_sim *s, const double *pos) {
     nl->n = -1;
     /* 2. Out: the pairs of every changed old cell, in old slots. */
     long nx = 0;
-    double hmax = 0;
-    for (int a = 0; a < no; a++) hmax = h[a] > hmax ? h[a] : hmax;
+    /* Every allowance is hslow, skin/2 or hfast (build and repair): hfast
+     * bounds them, and a larger R only adds candidates (no O(n) pass). */
+    const double hmax = hfast;
     const double R = rc + 2 * hmax;
     int use_bins = (long)nco * no > 32L * 4096;
     if (use_bins && st_nlist_bins(nl, s->P, ref, no, R)) return 0;
@@ -765,8 +772,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     int nborn = 0;
     for (int p = 0; p < ncn; p++) nborn += src[p] < 0;
     if (nborn) {
-        double hm = 0;
-        for (int c = 0; c < n; c++) hm = h[c] > hm ? h[c] : hm;
+        const double hm = hfast; /* the bound, as for R */
         int ub = (long)nborn * n > 32L * 4096;
         if (ub && st_nlist_bins(nl, s->P, ref, n, rc + hfast + hm)) return 0;
         nl->repairs_binned += ub && !use_bins;
