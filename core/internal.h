@@ -157,6 +157,7 @@ typedef struct st_nlist {
     long garbage;            /* entries of rows the repair moved away from (reclaimed by the next build) */
     int nbx, nby, nbz, bins_cap;
     int *bin_start, *bin_cells, *cell_bin; /* the build's cell list */
+    double bibx, biby, bibz, bzmin; /* its geometry: bin = floor(x bibx), ..., floor((z - bzmin) bibz), clamped */
     double *bpos;            /* 3n: positions in bin order (build scratch) */
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;

@@ -275,6 +275,10 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     int *bs = nl->bin_start, *bc = nl->bin_cells, *cb = nl->cell_bin;
     memset(bs, 0, sizeof(int) * (size_t)(nb + 1));
     double ibx = nbx / p->width, iby = nby / p->depth, ibz = 1.0 / rl;
+    nl->bibx = ibx;
+    nl->biby = iby;
+    nl->bibz = ibz;
+    nl->bzmin = zmin;
     for (int i = 0; i < n; i++) {
         double fx = pos[3 * i] * ibx, fy = pos[3 * i + 1] * iby, fz = (pos[3 * i + 2] - zmin) * ibz;
         int bx = fx > 0 ? (fx < nbx ? (int)fx : nbx - 1) : 0;
@@ -568,6 +572,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
  * the allowances, plus O(row) per changed pair. */
 
 #define REPAIR_MAX 4096 /* changed slots beyond which a rebuild is cheaper */
+#define REPAIR_GONE 512 /* cells that left, beyond which a rebuild */
 
 /* Delete v from row r (ascending) if it is there: 1 if it was. */
 static int row_delete(st_nlist *nl, int r, int v) {
@@ -614,13 +619,13 @@ static int cmp_pair(const void *x, const void *y) {
     return (p[1] > q[1]) - (p[1] < q[1]);
 }
 
-/* Runs the statements for every cell a in the 27 bins around cell c's (bins
+/* Runs the statements for every cell a in the 27 bins around bin b (bins
  * made by st_nlist_bins), or for every cell a < n without bins. */
-#define FOR_NEAR(nl, use_bins, c, n, ...)                                                                   \
+#define FOR_NEAR(nl, use_bins, b, n, ...)                                                                   \
     do {                                                                                                    \
         int around_b_[27], m_ = 1;                                                                          \
         if (use_bins) {                                                                                     \
-            int bb_ = (nl)->cell_bin[c];                                                                    \
+            int bb_ = (b);                                                                                  \
             m_ = around((nl), bb_ % (nl)->nbx, (bb_ / (nl)->nbx) % (nl)->nby, bb_ / ((nl)->nbx * (nl)->nby), 1, \
                         around_b_);                                                                         \
         }                                                                                                   \
@@ -633,6 +638,15 @@ static int cmp_pair(const void *x, const void *y) {
             }                                                                                               \
         }                                                                                                   \
     } while (0)
+
+/* The bin of position r in the last st_nlist_bins (its formula). */
+static int bin_at(const st_nlist *nl, const double *r) {
+    double fx = r[0] * nl->bibx, fy = r[1] * nl->biby, fz = (r[2] - nl->bzmin) * nl->bibz;
+    int bx = fx > 0 ? (fx < nl->nbx ? (int)fx : nl->nbx - 1) : 0;
+    int by = fy > 0 ? (fy < nl->nby ? (int)fy : nl->nby - 1) : 0;
+    int bz = fz > 0 ? (fz < nl->nbz ? (int)fz : nl->nbz - 1) : 0;
+    return (bz * nl->nby + by) * nl->nbx + bx;
+}
 
 /* Valid for pos, possibly after the repair: 1; a rebuild is needed: 0. */
 int st_nlist_update(st_sim *s, const double *pos) {
@@ -710,42 +724,20 @@ int st_nlist_update(st_sim *s, const double *pos) {
     }
     /* From here on the list is being edited: any failure leaves it invalid. */
     nl->n = -1;
-    /* 2. Out: the pairs of every changed old cell, in old slots. */
+    /* 2a. Out: the rows of the changed old cells, emptied into the buffer
+     * (old slots); the references of the cells that left, kept for 2b. */
     long nx = 0;
-    /* Every allowance is hslow, skin/2 or hfast (build and repair): hfast
-     * bounds them, and a larger R only adds candidates (no O(n) pass). */
-    const double hmax = hfast;
-    const double R = rc + 2 * hmax;
-    int use_bins = (long)nco * no > 32L * 4096;
-    if (use_bins && st_nlist_bins(nl, s->P, ref, no, R)) return 0;
-    nl->repairs_binned += use_bins;
+    double gone[3 * REPAIR_GONE];
+    int ngone = 0;
     for (int q = 0; q < nco; q++) {
         int c = co[q];
         for (int k = nl->start[c]; k < nl->stop[c]; k++)
             if (add_extra(nl, &nx, c, nl->nbr[k])) return 0;
         nl->stop[c] = nl->start[c];
-    }
-    for (int q = 0; q < nco; q++) {
-        int c = co[q];
-        const double *rc3 = ref + 3 * c;
-        FOR_NEAR(nl, use_bins, c, no, {
-            if (a < c && map[a] == a) {
-                double dx = ref[3 * a] - rc3[0], dy = ref[3 * a + 1] - rc3[1], dz = ref[3 * a + 2] - rc3[2];
-                MIN_IMAGE(dx, dy);
-                if (dx * dx + dy * dy + dz * dz < R * R && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;
-            }
-        });
-    }
-    {   /* mapped to the new slots; pairs with a cell that left dropped */
-        long w2 = 0;
-        for (long e = 0; e < nx; e++) {
-            int u = map[nl->xbuf[2 * e]], v = map[nl->xbuf[2 * e + 1]];
-            if (u < 0 || v < 0) continue;
-            nl->xbuf[2 * w2] = u < v ? u : v;
-            nl->xbuf[2 * w2 + 1] = u < v ? v : u;
-            w2++;
+        if (map[c] < 0) {
+            if (ngone == REPAIR_GONE) return 0;
+            memcpy(gone + 3 * ngone++, ref + 3 * c, 3 * sizeof(double));
         }
-        nx = w2;
     }
     /* 3. Moved cells keep their references and allowances; newborns start
      * here. (Through scratch: a cell may move into a slot another left.) */
@@ -768,19 +760,49 @@ int st_nlist_update(st_sim *s, const double *pos) {
     }
     /* Rows of the new slots beyond the old ones start empty, with no room. */
     for (int b = no; b < n; b++) nl->start[b] = nl->stop[b] = nl->lim[b] = (int)nl->len;
-    /* Newborns' pairs, against every cell (other newborns too). */
     int nborn = 0;
     for (int p = 0; p < ncn; p++) nborn += src[p] < 0;
-    if (nborn) {
-        const double hm = hfast; /* the bound, as for R */
-        int ub = (long)nborn * n > 32L * 4096;
-        if (ub && st_nlist_bins(nl, s->P, ref, n, rc + hfast + hm)) return 0;
-        nl->repairs_binned += ub && !use_bins;
+    /* One cell list of the new references, when brute force would cost
+     * more, serves 2b and the newborns: every allowance is hslow, skin/2 or
+     * hfast (build and repair), so R = rc + 2 hfast bounds every search
+     * radius (a larger R only adds candidates). An unchanged slot keeps its
+     * reference, a moved cell took its own along (old slot c: ref[map[c]]). */
+    const double R = rc + 2 * hfast;
+    const int mo = n < no ? n : no;
+    int use_bins = (long)(nco + nborn) * n > 32L * 4096;
+    if (use_bins && st_nlist_bins(nl, s->P, ref, n, R)) return 0;
+    nl->repairs_binned += use_bins;
+    /* 2b. The rows a < c of unchanged slots holding a changed old cell c: c
+     * deleted there, the pair to the buffer (old slots). */
+    for (int q = 0, g = 0; q < nco; q++) {
+        int c = co[q];
+        const double *rc3 = map[c] >= 0 ? ref + 3 * map[c] : gone + 3 * g++;
+        FOR_NEAR(nl, use_bins, bin_at(nl, rc3), mo, {
+            if (a < c && a < mo && map[a] == a) {
+                double dx = ref[3 * a] - rc3[0], dy = ref[3 * a + 1] - rc3[1], dz = ref[3 * a + 2] - rc3[2];
+                MIN_IMAGE(dx, dy);
+                if (dx * dx + dy * dy + dz * dz < R * R && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;
+            }
+        });
+    }
+    {   /* mapped to the new slots; pairs with a cell that left dropped */
+        long w2 = 0;
+        for (long e = 0; e < nx; e++) {
+            int u = map[nl->xbuf[2 * e]], v = map[nl->xbuf[2 * e + 1]];
+            if (u < 0 || v < 0) continue;
+            nl->xbuf[2 * w2] = u < v ? u : v;
+            nl->xbuf[2 * w2 + 1] = u < v ? v : u;
+            w2++;
+        }
+        nx = w2;
+    }
+    /* Newborns' pairs, against every cell (other newborns too; new slots). */
+    if (nborn)
         for (int p = 0; p < ncn; p++) {
             if (src[p] >= 0) continue;
             int b = cn[p];
             const double *rb = ref + 3 * b;
-            FOR_NEAR(nl, ub, b, n, {
+            FOR_NEAR(nl, use_bins, nl->cell_bin[b], n, {
                 if (a != b) {
                     double dx = ref[3 * a] - rb[0], dy = ref[3 * a + 1] - rb[1], dz = ref[3 * a + 2] - rb[2];
                     MIN_IMAGE(dx, dy);
@@ -789,7 +811,6 @@ int st_nlist_update(st_sim *s, const double *pos) {
                 }
             });
         }
-    }
 #undef MIN_IMAGE
     /* 4. In: by row, merged. */
     qsort(nl->xbuf, (size_t)nx, 2 * sizeof(int), cmp_pair);
