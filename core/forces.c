@@ -318,11 +318,7 @@ typedef struct {
 
 typedef struct { long npairs, clamps, zero; } lawc;
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
-#define KERNEL_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
-#else
-#define KERNEL_CLONES
-#endif
+#define KERNEL_CLONES ST_CLONES /* simd.h */
 
 /* ----- the kernel: lanes packed by the branch of the law -------------------
  *

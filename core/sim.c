@@ -20,6 +20,7 @@
 #include <string.h>
 
 #include "internal.h"
+#include "simd.h"
 
 #define T_EPS 1e-9
 
@@ -34,12 +35,59 @@ static void set_phase(st_sim *s, int k) {
     st_adh_table_set(&s->adh, s->P, s->rc);
 }
 
+/* The per-step passes' common cases, each one vectorised pass (ST_CLONES:
+ * at the CPU's vector width); each returns whether the exact, scalar pass
+ * has anything to do. */
+ST_CLONES static int any_outside(const double *restrict pos, int n, double w, double d) {
+    int out = 0;
+    for (int i = 0; i < n; i++) out |= (pos[3 * i] < 0) | (pos[3 * i] >= w) | (pos[3 * i + 1] < 0) | (pos[3 * i + 1] >= d);
+    return out;
+}
+
+ST_CLONES static int any_above(const double *restrict pos, int n, double h) {
+    int any = 0;
+    for (int i = 0; i < n; i++) any |= pos[3 * i + 2] > h;
+    return any;
+}
+
+/* Any coordinate moved by more than c (or not finite)? */
+ST_CLONES static int any_moved(const double *restrict a, const double *restrict b, long m, double c) {
+    int bad = 0;
+    for (long k = 0; k < m; k++) bad |= !(fabs(b[k] - a[k]) <= c);
+    return bad;
+}
+
+/* flag[i] = cell i is proliferative and at the end of its cycle
+ * (st_cycle_length's sum, in its order); returns how many. */
+ST_CLONES static int ready_flags(const uint8_t *restrict type, const double *restrict age, const double *restrict g1, int n,
+                                 double m, double sp, double g2, int *restrict flag) {
+    int ready = 0;
+    for (int i = 0; i < n; i++) {
+        int r = (type[i] == 0) & (age[i] >= m + g1[i] + sp + g2);
+        flag[i] = r;
+        ready += r;
+    }
+    return ready;
+}
+
+/* Anchor mode: could an attached cell be at lim or beyond (st_anchor_vector's
+ * image, and a margin over its rounding)? */
+ST_CLONES static int any_detach(const uint8_t *restrict att, const double *restrict pos, const double *restrict anchor, int n,
+                                double w, double d, double lim2) {
+    int any = 0;
+    for (int i = 0; i < n; i++) {
+        double vx = anchor[2 * i] - pos[3 * i], vy = anchor[2 * i + 1] - pos[3 * i + 1], vz = -pos[3 * i + 2];
+        vx = vx > 0.5 * w ? vx - w : (vx < -0.5 * w ? vx + w : vx);
+        vy = vy > 0.5 * d ? vy - d : (vy < -0.5 * d ? vy + d : vy);
+        any |= (att[i] != 0) & (vx * vx + vy * vy + vz * vz >= lim2);
+    }
+    return any;
+}
+
 void st_sim_wrap(st_sim *s, double *pos) {
     const double w = s->P->width, d = s->P->depth;
     const int n = s->n;
-    int out = 0; /* the common case, in one vectorised pass: nothing to wrap */
-    for (int i = 0; i < n; i++) out |= (pos[3 * i] < 0) | (pos[3 * i] >= w) | (pos[3 * i + 1] < 0) | (pos[3 * i + 1] >= d);
-    if (!out) return;
+    if (!any_outside(pos, n, w, d)) return; /* the common case: nothing to wrap */
     for (int i = 0; i < n; i++) {
         double *r = pos + 3 * i;
         if (r[0] < 0 || r[0] >= w) {
@@ -227,9 +275,7 @@ static void ck_restore(st_sim *s) {
 static int slough(st_sim *s) {
     const double h = s->P->slough_height, *pos = s->pos;
     const int n = s->n;
-    int any = 0; /* the common case in one vectorised pass: no cell above h */
-    for (int i = 0; i < n; i++) any |= pos[3 * i + 2] > h;
-    if (!any) return 0;
+    if (!any_above(pos, n, h)) return 0; /* the common case: no cell above h */
     for (int i = 0; i < s->n;) {
         if (s->pos[3 * i + 2] > h) {
             int last = s->n - 1; /* st_cells_remove: slot i, its partner's link, last's partner's link */
@@ -268,17 +314,19 @@ static st_status check_max_cells(st_sim *s, st_error *err) {
 
 static st_status divide(st_sim *s, st_error *err) {
     const st_params *p = s->P;
-    int n0 = s->n, ready = 0;
-    for (int i = 0; i < n0; i++)
-        if (s->type[i] == 0 && s->age[i] >= st_cycle_length(p, s->g1[i])) ready++;
+    int n0 = s->n;
+    /* The ready cells' flags in s->released (free until release_pairs). */
+    int *flag = s->released;
+    int ready = ready_flags(s->type, s->age, s->g1, n0, p->m, p->s, p->g2, flag);
     if (!ready) return ST_OK;
     if (ck_take(s)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     if (n0 + ready > s->cap) {
         if (st_cells_reserve(s, (int)st_next_cap(s->cap, n0 + ready, 64))) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
+        flag = s->released; /* moved, its contents kept */
     }
     double ld = p->spring_length;
     for (int i = 0; i < n0; i++) {
-        if (s->type[i] != 0 || s->age[i] < st_cycle_length(p, s->g1[i])) continue;
+        if (!flag[i]) continue;
         /* journal: the parent, its old partner, and the slot the daughter
          * takes (one that sloughing emptied in this step) */
         if (ck_slot(s, i) || ck_slot(s, s->sib[i]) || ck_slot(s, s->n))
@@ -332,6 +380,9 @@ static int release_pairs(st_sim *s, double dt) {
 static int detach(st_sim *s) {
     const st_params *p = s->P;
     double lim = p->detach;
+    if (p->membrane_mode == ST_MEMBRANE_ANCHOR &&
+        !any_detach(s->attached, s->pos, s->anchor, s->n, p->width, p->depth, lim * lim * (1 - 1e-12)))
+        return 0; /* the common case: every attached cell well within lim */
     for (int i = 0; i < s->n; i++) {
         if (!s->attached[i]) continue;
         const double *r = s->pos + 3 * i;
@@ -350,20 +401,24 @@ static int detach(st_sim *s) {
     return 0;
 }
 
-static void project_membrane(st_sim *s) {
-    double jig = s->P->jiggle;
+/* After a step, one pass over the cells: the membrane projection (with the
+ * jiggle, the random draws in cell order), the pin of proliferative cells to
+ * their old heights, the ages. Per cell in that order, as three passes one
+ * after the other would (each touches only its own cell). */
+static void commit_cells(st_sim *s, const double *old, double dt) {
+    const st_params *p = s->P;
+    const int mem = p->has_membrane, pin = p->pin_prolif;
+    const double jig = p->jiggle;
     for (int i = 0; i < s->n; i++) {
         double *r = s->pos + 3 * i;
-        if (r[2] < 0) {
-            r[2] = jig * gsl_rng_uniform(s->rng);
-            s->attached[i] = 1;
-            s->anchor[2 * i] = r[0];
-            s->anchor[2 * i + 1] = r[1];
-        } else if (r[2] == 0) {
+        if (mem && r[2] <= 0) {
+            if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
             s->attached[i] = 1;
             s->anchor[2 * i] = r[0];
             s->anchor[2 * i + 1] = r[1];
         }
+        if (pin && s->type[i] == 0) r[2] = old[3 * i + 2];
+        s->age[i] += dt;
     }
 }
 
@@ -374,9 +429,8 @@ static st_status guard(st_sim *s, double dt, st_error *err) {
     /* The common case in one vectorised pass over the coordinates: none moved
      * by more than lim / sqrt 3 (a non-finite proposal fails it too), so no
      * cell by more than lim. Else the exact test below. */
-    const double *restrict a3 = s->pos, *restrict b3 = s->pnew;
     const double c = s->P->movement_threshold * 0.5773; /* below 1 / sqrt 3 by more than the rounding */
-    for (long k = 0; k < 3 * (long)s->n; k++) bad |= !(fabs(b3[k] - a3[k]) <= c);
+    bad = any_moved(s->pos, s->pnew, 3 * (long)s->n, c);
     if (!bad) return ST_OK;
     for (int i = 0; i < s->n; i++) {
         const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
@@ -453,12 +507,7 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     s->pos = s->pnew;
     s->pnew = old;
     st_sim_wrap(s, s->pos);
-    if (p->has_membrane) project_membrane(s);
-    if (p->pin_prolif)
-        for (int i = 0; i < s->n; i++)
-            if (s->type[i] == 0) s->pos[3 * i + 2] = old[3 * i + 2];
-
-    for (int i = 0; i < s->n; i++) s->age[i] += dt;
+    commit_cells(s, old, dt);
     for (int k = 0; k < s->nreleased; k++)
         if (st_stats_record_height(s, s->pos[3 * s->released[k] + 2]))
             return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");

@@ -7,6 +7,16 @@
 
 #include <stdlib.h>
 
+/* One clone of a plain C loop per instruction set (x86-64-v4, v3 and the
+ * baseline), picked at load time: the compiler vectorises each at its width.
+ * For loops whose lanes are independent IEEE operations (the same bits on
+ * every clone) or whose result is a decision. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#define ST_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define ST_CLONES
+#endif
+
 /* The minimum image of a difference on a period w (iw = 1 / w): dx - w k,
  * k = dx / w rounded to the nearest integer (ties to even), as two roundings
  * (w k is exact for the |k| <= 2 that occur). The scalar twin of the lanes
