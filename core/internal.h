@@ -142,6 +142,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 #define ST_NL_SLOW 0.03    /* (0.08 and 0.03: 10% fewer candidates, 25% more builds on the filled tissue; docs/performance.md) */
 #endif
 #define ST_NL_SLACK 4      /* free entries at the end of every row after a build (the repair inserts there) */
+#define ST_NL_PB_EXTRA 4096 /* cells born since the build that the build's cell list takes, beyond which a repair bins afresh */
 #define ST_PAR_CHUNKS 16   /* parallel: fixed row chunks of the threaded kernel (never the thread count) */
 
 typedef struct st_nlist {
@@ -158,13 +159,22 @@ typedef struct st_nlist {
     int nbx, nby, nbz, bins_cap;
     int *bin_start, *bin_cells, *cell_bin; /* the build's cell list */
     double bibx, biby, bibz, bzmin; /* its geometry: bin = floor(x bibx), ..., floor((z - bzmin) bibz), clamped */
+    /* The build's cell list kept for the repairs' searches (pb_ok): its
+     * entries are the slots at the build ("handles"); hslot[handle] = the
+     * cell's slot now (-1: gone), shandle[slot] = its handle; cells born
+     * since the build are handles nb_build .. nh - 1, listed in xh. */
+    int pb_ok, nh, hcap, nxh;
+    int *hslot, *shandle, *xh; /* hcap, cap, ST_NL_PB_EXTRA */
+    double pb_rl;            /* its bin size (rc + skin) */
     double *bpos;            /* 3n: positions in bin order (build scratch) */
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */
     long repairs;            /* repairs after events (diagnostics) */
-    long repairs_binned;     /* of which searched through a cell list (diagnostics) */
+    long repairs_binned;     /* of which searched through a fresh cell list (diagnostics) */
+    long repairs_pb;         /* of which through the build's cell list (diagnostics) */
     int no_repair;           /* tests: rebuild after every event instead */
+    int bins_force;          /* tests: the repair searches through a cell list even where brute force is cheaper */
     /* Repair scratch (st_nlist_update): */
     int *map;                /* cap: old slot -> new slot */
     int *xbuf;               /* pairs (lo, hi): the build's extra pairs, the repair's changed pairs */

@@ -27,6 +27,7 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <stdio.h>
 
 #include "internal.h"
 #include "simd.h"
@@ -50,6 +51,9 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->xrow);
     free(nl->xstart);
     free(nl->h);
+    free(nl->hslot);
+    free(nl->shandle);
+    free(nl->xh);
     free(nl->fe); /* parallel: the threaded kernel's buffers */
     free(nl->wbuf);
     memset(nl, 0, sizeof *nl);
@@ -57,8 +61,9 @@ void st_nlist_free(st_nlist *nl) {
 }
 
 size_t st_nlist_memory(const st_nlist *nl) {
-    /* per cell: ref, ref_id, start, stop, lim, bin_cells, cell_bin, bpos, h, xstart, map */
-    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4) + (size_t)nl->ecap * 4 +
+    /* per cell: ref, ref_id, start, stop, lim, bin_cells, cell_bin, bpos, h, xstart, map, shandle */
+    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4 + 4) + (size_t)nl->ecap * 4 +
+           (size_t)nl->hcap * 4 + (nl->xh ? (size_t)ST_NL_PB_EXTRA * 4 : 0) +
            (size_t)nl->bins_cap * 4 + (size_t)nl->kcap * ST_NL_KCOLS * 8 + (size_t)nl->xcap * 4 + (size_t)nl->xrcap * 4 +
            (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
 }
@@ -275,6 +280,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     int *bs = nl->bin_start, *bc = nl->bin_cells, *cb = nl->cell_bin;
     memset(bs, 0, sizeof(int) * (size_t)(nb + 1));
     double ibx = nbx / p->width, iby = nby / p->depth, ibz = 1.0 / rl;
+    nl->pb_ok = 0; /* the build's cell list, if it was, is gone */
     nl->bibx = ibx;
     nl->biby = iby;
     nl->bibz = ibz;
@@ -303,7 +309,8 @@ int st_nlist_reserve(st_nlist *nl, int n) {
         st_grow((void **)&nl->lim, sizeof(int), cap) || st_grow((void **)&nl->map, sizeof(int), cap) ||
         st_grow((void **)&nl->bin_cells, sizeof(int), cap) ||
         st_grow((void **)&nl->cell_bin, sizeof(int), cap) || st_grow((void **)&nl->bpos, 3 * sizeof(double), cap) ||
-        st_grow((void **)&nl->h, sizeof(double), cap) || st_grow((void **)&nl->xstart, sizeof(int), cap + 1))
+        st_grow((void **)&nl->h, sizeof(double), cap) || st_grow((void **)&nl->xstart, sizeof(int), cap + 1) ||
+        st_grow((void **)&nl->shandle, sizeof(int), cap))
         return -1;
     nl->cap = cap;
     return 0;
@@ -537,6 +544,20 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     nl->n = n;
     nl->builds++;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
+    /* The cell list of this build (of the references) stays for the
+     * repairs: every slot its own handle. */
+    nl->pb_ok = 0;
+    if (n + ST_NL_PB_EXTRA > nl->hcap) {
+        long hc = st_next_cap(nl->hcap, n + ST_NL_PB_EXTRA, 64);
+        if (st_grow((void **)&nl->hslot, sizeof(int), hc)) return 0;
+        nl->hcap = (int)hc;
+    }
+    if (!nl->xh && st_grow((void **)&nl->xh, sizeof(int), ST_NL_PB_EXTRA)) return 0;
+    for (int i = 0; i < n; i++) nl->hslot[i] = nl->shandle[i] = i;
+    nl->nh = n;
+    nl->nxh = 0;
+    nl->pb_rl = rl;
+    nl->pb_ok = 1;
     return 0;
 }
 
@@ -647,6 +668,24 @@ static int bin_at(const st_nlist *nl, const double *r) {
     int bz = fz > 0 ? (fz < nl->nbz ? (int)fz : nl->nbz - 1) : 0;
     return (bz * nl->nby + by) * nl->nbx + bx;
 }
+
+/* Runs the statements for every cell a (its slot now) in the build's cell
+ * list within `reach` bins of position r, and for every cell born since. */
+#define FOR_NEAR_PB(nl, r, reach, ...)                                                                      \
+    do {                                                                                                    \
+        int nbs_[125], b_ = bin_at((nl), (r));                                                              \
+        int m_ = around((nl), b_ % (nl)->nbx, (b_ / (nl)->nbx) % (nl)->nby, b_ / ((nl)->nbx * (nl)->nby), (reach), \
+                        nbs_);                                                                              \
+        for (int q_ = 0; q_ < m_; q_++)                                                                     \
+            for (int ee_ = (nl)->bin_start[nbs_[q_]]; ee_ < (nl)->bin_start[nbs_[q_] + 1]; ee_++) {         \
+                int a = (nl)->hslot[(nl)->bin_cells[ee_]];                                                  \
+                if (a >= 0) { __VA_ARGS__ }                                                                 \
+            }                                                                                               \
+        for (int ee_ = 0; ee_ < (nl)->nxh; ee_++) {                                                         \
+            int a = (nl)->hslot[(nl)->xh[ee_]];                                                             \
+            if (a >= 0) { __VA_ARGS__ }                                                                     \
+        }                                                                                                   \
+    } while (0)
 
 /* Valid for pos, possibly after the repair: 1; a rebuild is needed: 0. */
 int st_nlist_update(st_sim *s, const double *pos) {
@@ -762,28 +801,55 @@ int st_nlist_update(st_sim *s, const double *pos) {
     for (int b = no; b < n; b++) nl->start[b] = nl->stop[b] = nl->lim[b] = (int)nl->len;
     int nborn = 0;
     for (int p = 0; p < ncn; p++) nborn += src[p] < 0;
-    /* One cell list of the new references, when brute force would cost
-     * more, serves 2b and the newborns: every allowance is hslow, skin/2 or
-     * hfast (build and repair), so R = rc + 2 hfast bounds every search
-     * radius (a larger R only adds candidates). An unchanged slot keeps its
-     * reference, a moved cell took its own along (old slot c: ref[map[c]]). */
+    /* The build's cell list follows the cells to their new slots: a moved
+     * cell's handle goes along, one that left is -1, a newborn takes a new
+     * handle (born since the build: searched by brute force). */
+    int pb = nl->pb_ok && nl->nxh + nborn <= ST_NL_PB_EXTRA && nl->nh + nborn <= nl->hcap;
+    nl->pb_ok = 0;
+    if (pb) {
+        int *th = nl->xstart; /* build scratch (cap + 1 ints) */
+        for (int p = 0; p < ncn; p++) th[p] = src[p] >= 0 ? nl->shandle[src[p]] : -1;
+        for (int q = 0; q < nco; q++) nl->hslot[nl->shandle[co[q]]] = map[co[q]];
+        for (int p = 0; p < ncn; p++) {
+            int hh = th[p];
+            if (hh < 0) {
+                hh = nl->nh++;
+                nl->xh[nl->nxh++] = hh;
+            }
+            nl->hslot[hh] = cn[p];
+            nl->shandle[cn[p]] = hh;
+        }
+    }
+    /* Every allowance is hslow, skin/2 or hfast (build and repair), so
+     * R = rc + 2 hfast bounds every search radius (a larger R only adds
+     * candidates). An unchanged slot keeps its reference, a moved cell took
+     * its own along (old slot c: ref[map[c]]). Where brute force would cost
+     * more, the searches go through the build's cell list (reach: bins of
+     * rc + skin), or else a cell list of the new references. */
     const double R = rc + 2 * hfast;
     const int mo = n < no ? n : no;
-    int use_bins = (long)(nco + nborn) * n > 32L * 4096;
-    if (use_bins && st_nlist_bins(nl, s->P, ref, n, R)) return 0;
-    nl->repairs_binned += use_bins;
+    const int reach = pb ? (int)ceil(R / nl->pb_rl) : 0;
+    int use_bins = nl->bins_force || (long)(nco + nborn) * n > 32L * 4096, use_pb = use_bins && pb && reach <= 2;
+    if (use_bins && !use_pb) {
+        if (st_nlist_bins(nl, s->P, ref, n, R)) return 0;
+        pb = 0;
+    }
+    nl->repairs_binned += use_bins && !use_pb;
+    nl->repairs_pb += use_pb;
     /* 2b. The rows a < c of unchanged slots holding a changed old cell c: c
      * deleted there, the pair to the buffer (old slots). */
     for (int q = 0, g = 0; q < nco; q++) {
         int c = co[q];
         const double *rc3 = map[c] >= 0 ? ref + 3 * map[c] : gone + 3 * g++;
-        FOR_NEAR(nl, use_bins, bin_at(nl, rc3), mo, {
-            if (a < c && a < mo && map[a] == a) {
-                double dx = ref[3 * a] - rc3[0], dy = ref[3 * a + 1] - rc3[1], dz = ref[3 * a + 2] - rc3[2];
-                MIN_IMAGE(dx, dy);
-                if (dx * dx + dy * dy + dz * dz < R * R && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;
-            }
-        });
+#define OUT_PAIR                                                                                                    \
+    if (a < c && a < mo && map[a] == a) {                                                                           \
+        double dx = ref[3 * a] - rc3[0], dy = ref[3 * a + 1] - rc3[1], dz = ref[3 * a + 2] - rc3[2];                \
+        MIN_IMAGE(dx, dy);                                                                                          \
+        if (dx * dx + dy * dy + dz * dz < R * R && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;     \
+    }
+        if (use_pb) FOR_NEAR_PB(nl, rc3, reach, OUT_PAIR);
+        else FOR_NEAR(nl, use_bins, bin_at(nl, rc3), mo, OUT_PAIR);
+#undef OUT_PAIR
     }
     {   /* mapped to the new slots; pairs with a cell that left dropped */
         long w2 = 0;
@@ -802,19 +868,21 @@ int st_nlist_update(st_sim *s, const double *pos) {
             if (src[p] >= 0) continue;
             int b = cn[p];
             const double *rb = ref + 3 * b;
-            FOR_NEAR(nl, use_bins, nl->cell_bin[b], n, {
-                if (a != b) {
-                    double dx = ref[3 * a] - rb[0], dy = ref[3 * a + 1] - rb[1], dz = ref[3 * a + 2] - rb[2];
-                    MIN_IMAGE(dx, dy);
-                    double r = rc + h[b] + h[a];
-                    if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, a)) return 0;
-                }
-            });
+#define BORN_PAIR                                                                                  \
+    if (a != b) {                                                                                  \
+        double dx = ref[3 * a] - rb[0], dy = ref[3 * a + 1] - rb[1], dz = ref[3 * a + 2] - rb[2];  \
+        MIN_IMAGE(dx, dy);                                                                         \
+        double r = rc + h[b] + h[a];                                                               \
+        if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, a)) return 0;             \
+    }
+            if (use_pb) FOR_NEAR_PB(nl, rb, reach, BORN_PAIR);
+            else FOR_NEAR(nl, use_bins, nl->cell_bin[b], n, BORN_PAIR);
+#undef BORN_PAIR
         }
 #undef MIN_IMAGE
     /* 4. In: by row, merged. */
     qsort(nl->xbuf, (size_t)nx, 2 * sizeof(int), cmp_pair);
-    int *vb = nl->bin_cells; /* free here: the entries of one row */
+    int *vb = nl->map; /* free here (cap ints): the entries of one row */
     for (long e = 0; e < nx;) {
         int r = nl->xbuf[2 * e], m = 0;
         for (; e < nx && nl->xbuf[2 * e] == r; e++)
@@ -828,5 +896,6 @@ int st_nlist_update(st_sim *s, const double *pos) {
         nl->n = -1;
         return 0;
     }
+    nl->pb_ok = pb; /* the build's cell list, in the new slots */
     return 1;
 }

@@ -262,21 +262,43 @@ static json_t *tile_snapshot(json_t *snap, int k);
  * the run is the same, bit for bit, as rebuilding the list after every event. */
 static void check_repair_tiled(json_t *snap150, int dephase) {
     json_t *tiled = st_snapshot_tile(snap150, 4, dephase, NULL);
-    st_sim *r[2] = {NULL, NULL};
+    st_sim *r[4] = {NULL, NULL, NULL, NULL};
     st_error e = {0};
-    for (int k = 0; k < 2; k++) {
+    /* r[0]: repairs, through the build's cell list where it pays; r[1]: a
+     * rebuild after every event; r[2]: repairs that bin afresh every time;
+     * r[3]: repairs through the build's cell list every time (the cells
+     * born since the build accumulate between builds). */
+    for (int k = 0; k < 4; k++) {
         if (!(r[k] = st_sim_from_snapshot(tiled, NULL, &e))) break;
-        r[k]->nl.no_repair = k;
-        st_sim_step(r[k], 150, NULL, &e);
+        r[k]->nl.no_repair = k == 1;
+        r[k]->nl.bins_force = k >= 2;
+        if (k != 2) st_sim_step(r[k], 150, NULL, &e);
+        else
+            for (int q = 0; q < 150; q++) {
+                r[k]->nl.pb_ok = 0;
+                st_sim_step(r[k], 1, NULL, &e);
+            }
     }
-    if (r[0] && r[1]) {
+    if (r[0] && r[1] && r[2] && r[3]) {
         const char *what = dephase ? "tiled 4 x 4, cycles out of phase" : "tiled 4 x 4, tiles in phase";
         CHECK(r[0]->n == r[1]->n && same_bits(r[0]->pos, r[1]->pos, 3 * r[0]->n) &&
                   memcmp(r[0]->id, r[1]->id, sizeof(long long) * (size_t)r[0]->n) == 0,
-              "%s: repaired list (%ld repairs, %ld with the cell list, %ld builds) and rebuilt list: identical %d cells after 150 steps",
-              what, r[0]->nl.repairs, r[0]->nl.repairs_binned, r[0]->nl.builds, r[0]->n);
-        if (!dephase) /* 16 newborns at once: through the cell list */
-            CHECK(r[0]->nl.repairs_binned > 0, "%s: the binned search was exercised (%ld times)", what, r[0]->nl.repairs_binned);
+              "%s: repaired list (%ld repairs, %ld through the build's cell list, %ld with a fresh one, %ld builds) and "
+              "rebuilt list: identical %d cells after 150 steps",
+              what, r[0]->nl.repairs, r[0]->nl.repairs_pb, r[0]->nl.repairs_binned, r[0]->nl.builds, r[0]->n);
+        CHECK(r[2]->n == r[1]->n && same_bits(r[2]->pos, r[1]->pos, 3 * r[2]->n) &&
+                  memcmp(r[2]->id, r[1]->id, sizeof(long long) * (size_t)r[2]->n) == 0,
+              "%s: repairs with a fresh cell list every time (%ld of %ld): identical cells too", what,
+              r[2]->nl.repairs_binned, r[2]->nl.repairs);
+        CHECK(r[3]->n == r[1]->n && same_bits(r[3]->pos, r[1]->pos, 3 * r[3]->n) &&
+                  memcmp(r[3]->id, r[1]->id, sizeof(long long) * (size_t)r[3]->n) == 0 &&
+                  r[3]->nl.repairs_pb == r[3]->nl.repairs && r[3]->nl.repairs > 0,
+              "%s: repairs through the build's cell list every time (%ld of %ld): identical cells too", what,
+              r[3]->nl.repairs_pb, r[3]->nl.repairs);
+        if (!dephase) /* 16 newborns at once: through a cell list */
+            CHECK(r[0]->nl.repairs_pb > 0 && r[2]->nl.repairs_binned > 0,
+                  "%s: both searches were exercised (the build's list %ld times, a fresh one %ld)", what,
+                  r[0]->nl.repairs_pb, r[2]->nl.repairs_binned);
         /* In phase, the 16 tiles divide in the same steps (~1 in 10); out of
          * phase, in most steps. */
         if (dephase)
@@ -287,8 +309,7 @@ static void check_repair_tiled(json_t *snap150, int dephase) {
                   r[0]->nl.repairs, r[0]->nl.builds);
     } else
         CHECK(0, "tiled 4 x 4 restore: %s", e.message);
-    st_sim_free(r[0]);
-    st_sim_free(r[1]);
+    for (int k = 0; k < 4; k++) st_sim_free(r[k]);
     json_decref(tiled);
 }
 
