@@ -42,5 +42,13 @@ for q in runs[0].get("thread_scaling", []):
     wn = statistics.median(r["thread_scaling"][runs[0]["thread_scaling"].index(q)]["wall_s_n"] for r in runs)
     print(f"{q['case']}: threads 1 -> {q['threads']}: {w1:.2f} -> {wn:.2f} s wall, speed-up {w1/wn:.2f}x (medians)")
 if len(b) >= 2:
-    print(f"cost per cell-step, largest base vs 10 x 10: {b[0]/b[-1]:.2f}x (flat within 20%: {'yes' if b[0]/b[-1] <= 1.2 else 'no'})")
+    print(f"cost per cell-step, largest base vs 10 x 10 (separate runs): {b[0]/b[-1]:.2f}x")
+fl = [r["flatness"] for r in runs if "flatness" in r]
+if fl:
+    rat = statistics.median(f["ratio"] for f in fl)
+    print(f"flatness, base10 and base100 interleaved ({fl[0]['rounds']} rounds a run): cost per cell-step "
+          f"{rat:.3f}x (medians of the runs; rounds {min(f['ratio_min'] for f in fl):.3f} .. {max(f['ratio_max'] for f in fl):.3f}); "
+          f"{statistics.median(f['base10_cell_steps_per_s'] for f in fl)/1e6:.2f} and "
+          f"{statistics.median(f['base100_cell_steps_per_s'] for f in fl)/1e6:.2f} M cell-steps/s "
+          f"(flat within 20%: {'yes' if rat <= 1.2 else 'no'})")
 PY

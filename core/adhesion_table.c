@@ -65,18 +65,20 @@ static ld h_exact(const st_adh_table *t, ld u) {
 
 static ld g_exact(const st_adh_table *t, ld u) { return u * u * h_exact(t, u); }
 
-/* The fit of degree D into t->co. */
+/* The fit of degree D into t->co and t->coT. */
 static void fit(st_adh_table *t, int D, double w) {
     int N = D + 1;
+    ld cs[ST_ADH_MAXDEG + 1][ST_ADH_MAXDEG + 1], xs[ST_ADH_MAXDEG + 1]; /* cos(pi j (i + 1/2) / N), the nodes */
+    for (int i = 0; i < N; i++) {
+        xs[i] = cosl(PI_L * (i + 0.5L) / N);
+        for (int j = 0; j < N; j++) cs[j][i] = cosl(PI_L * j * (i + 0.5L) / N);
+    }
     for (int k = 0; k < ST_ADH_PIECES; k++) {
         ld f[ST_ADH_MAXDEG + 1], ch[ST_ADH_MAXDEG + 1], mono[ST_ADH_MAXDEG + 1];
-        for (int i = 0; i < N; i++) {
-            ld x = cosl(PI_L * (i + 0.5L) / N);
-            f[i] = h_exact(t, ((ld)k + (x + 1) / 2) * (ld)w);
-        }
+        for (int i = 0; i < N; i++) f[i] = h_exact(t, ((ld)k + (xs[i] + 1) / 2) * (ld)w);
         for (int j = 0; j < N; j++) {
             ld a = 0;
-            for (int i = 0; i < N; i++) a += f[i] * cosl(PI_L * j * (i + 0.5L) / N);
+            for (int i = 0; i < N; i++) a += f[i] * cs[j][i];
             ch[j] = a * 2 / N;
         }
         ch[0] /= 2;

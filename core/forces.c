@@ -332,8 +332,10 @@ typedef struct { long npairs, clamps, zero; } lawc;
  *     end; candidates beyond the cut-off (and the masked dividing pair) drop
  *     out here;
  *  B. law_rep / law_adh (vectorised, one clone per instruction set): the
- *     force g(d) u of every packed pair, the log only for the repulsive ones
- *     and the two exps only for the adhesive ones, written over r_j - r_i;
+ *     force g(d) u of every packed pair, the log only for the repulsive ones,
+ *     the adhesion law's table (adhesion_table.c: AVX-512, AVX2 or C, the
+ *     same bits; the two exps of the formula where no table fits) only for
+ *     the adhesive ones, written over r_j - r_i;
  *  C. scatter (scalar): the repulsive pairs of the block, row by row in list
  *     order, then the adhesive ones: summed per row into a register and added
  *     to cell i at the row's end, subtracted from cell j as they come.

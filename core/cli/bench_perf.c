@@ -114,6 +114,73 @@ static json_t *tile(json_t *snap, int k, double hours, int threads) {
     return out;
 }
 
+/* A tiled base ready to time: sorted, warmed up (NULL on failure). */
+static st_sim *base_sim(json_t *snap, int k, double hours) {
+    json_t *t = tile(snap, k, hours, 1);
+    st_error e = {0};
+    st_sim *s = t ? st_sim_from_snapshot(t, NULL, &e) : NULL;
+    json_decref(t);
+    if (!s || st_sim_sort_cells(s) || st_sim_step(s, 4, NULL, &e)) {
+        cli_fail("bench perf: tiled base", &e);
+        st_sim_free(s);
+        return NULL;
+    }
+    return s;
+}
+
+static int cmp_dbl(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Flatness, interleaved: base10 and base100 in one process, taking turns in
+ * rounds of about half a second each, so that both see the same speed of a
+ * shared machine (whose speed flips between modes within seconds, which
+ * separate runs turn into tens of percent of spurious ratio). Each round's
+ * ratio is base100's cost per cell-step over base10's. */
+typedef struct {
+    int rounds;
+    double cs10, cs100;                   /* cell-steps per second, over all rounds */
+    double ratio, rmed, rmin, rmax;       /* of the totals; the rounds' median, extremes */
+} flat_t;
+
+static int flatness(json_t *snap, int quick, flat_t *f) {
+    const int rounds = quick ? 2 : 12, n10 = quick ? 300 : 2400, n100 = quick ? 4 : 24;
+    double hours = (rounds * (double)n10 + 8) / 120.0 + 1;
+    st_sim *a = base_sim(snap, 1, hours), *b = a ? base_sim(snap, 10, hours) : NULL;
+    if (!a || !b) {
+        st_sim_free(a);
+        return -1;
+    }
+    double r[64], w10 = 0, w100 = 0, c10 = 0, c100 = 0;
+    st_error e = {0};
+    for (int q = 0; q < rounds; q++) {
+        double ca = (double)st_sim_ncells(a) * n10, cb = (double)st_sim_ncells(b) * n100;
+        double t0 = cli_now();
+        if (st_sim_step(a, n10, NULL, &e)) break;
+        double t1 = cli_now();
+        if (st_sim_step(b, n100, NULL, &e)) break;
+        double t2 = cli_now();
+        w10 += t1 - t0;
+        w100 += t2 - t1;
+        c10 += ca;
+        c100 += cb;
+        r[q] = ((t2 - t1) / cb) / ((t1 - t0) / ca);
+        f->rounds = q + 1;
+    }
+    st_sim_free(a);
+    st_sim_free(b);
+    if (f->rounds < rounds) return cli_fail("bench perf: flatness", &e);
+    f->cs10 = c10 / w10;
+    f->cs100 = c100 / w100;
+    f->ratio = f->cs10 / f->cs100;
+    qsort(r, (size_t)rounds, sizeof r[0], cmp_dbl);
+    f->rmed = rounds % 2 ? r[rounds / 2] : 0.5 * (r[rounds / 2 - 1] + r[rounds / 2]);
+    f->rmin = r[0];
+    f->rmax = r[rounds - 1];
+    return 0;
+}
+
 /* One tiled base in a child process; the result comes back through a pipe. */
 static int run_base(json_t *snap, int k, double hours, int threads, result *r) {
     int fd[2];
@@ -271,6 +338,15 @@ int cli_bench_perf(int argc, char **argv) {
         r->base = keep.base;
         r->threads = keep.threads;
     }
+    flat_t flat = {0};
+    int do_flat = on[1] && on[3];
+    if (do_flat) {
+        if (!json) fprintf(stderr, "bench perf: flatness, base10 and base100 interleaved...\n");
+        if (flatness(snap, quick, &flat)) {
+            json_decref(snap);
+            return 1;
+        }
+    }
     json_decref(snap);
     if (json) {
         json_t *cases = json_array();
@@ -298,6 +374,12 @@ int cli_bench_perf(int argc, char **argv) {
         }
         json_t *o = json_pack("{s:s, s:b, s:i, s:o, s:o}", "benchmark", "perf", "quick", quick, "threads", threads, "cases",
                               cases, "thread_scaling", scal);
+        if (do_flat)
+            json_object_set_new(o, "flatness",
+                                json_pack("{s:i, s:f, s:f, s:f, s:f, s:f, s:f}", "rounds", flat.rounds,
+                                          "base10_cell_steps_per_s", flat.cs10, "base100_cell_steps_per_s", flat.cs100,
+                                          "ratio", flat.ratio, "ratio_median", flat.rmed, "ratio_min", flat.rmin,
+                                          "ratio_max", flat.rmax));
         char *txt = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(6));
         printf("%s\n", txt);
         free(txt);
@@ -324,6 +406,10 @@ int cli_bench_perf(int argc, char **argv) {
             printf("%-8s %8d %10.2f %8.2f@%s %8.2f\n", a->name, b->cells, a->wall, b->wall, nn,
                    b->wall > 0 ? a->wall / b->wall : 0);
         }
+        if (do_flat)
+            printf("\nflatness, base10 and base100 interleaved in %d rounds: %.3f and %.3f M cell-steps/s, cost per "
+                   "cell-step %.3fx (rounds: median %.3fx, %.3f .. %.3f)\n",
+                   flat.rounds, flat.cs10 / 1e6, flat.cs100 / 1e6, flat.ratio, flat.rmed, flat.rmin, flat.rmax);
     }
     return 0;
 }
