@@ -94,11 +94,24 @@ int cli_bench_numerics(int argc, char **argv) {
             printf("at RMS 1e-4 CD (log-log interpolation between bracketing rows):");
             const char *mk;
             json_t *mc;
-            json_object_foreach(json_object_get(at, "cost"), mk, mc)
-                printf(" %s %.3f s / %.0f evals (%.1fx / %.1fx euler);", mk, num(mc, "wall_s"), num(mc, "evals"),
-                       num(mc, "x_euler_wall"), num(mc, "x_euler_evals"));
-            printf("\nat RMS 1e-4 CD: best %s, %.1fx faster than euler in wall time (%.1fx in force evaluations)\n",
-                   json_string_value(json_object_get(at, "best")), num(at, "speedup_wall"), num(at, "speedup_evals"));
+            json_object_foreach(json_object_get(at, "cost"), mk, mc) {
+                if (!isfinite(num(mc, "wall_s"))) {
+                    printf(" %s: no two rows bracket 1e-4;", mk);
+                    continue;
+                }
+                printf(" %s %.3f s / %.0f evals", mk, num(mc, "wall_s"), num(mc, "evals"));
+                if (isfinite(num(mc, "x_euler_wall")))
+                    printf(" (%.1fx / %.1fx euler)", num(mc, "x_euler_wall"), num(mc, "x_euler_evals"));
+                printf(";");
+            }
+            const char *best = json_string_value(json_object_get(at, "best"));
+            if (best && isfinite(num(at, "speedup_wall")))
+                printf("\nat RMS 1e-4 CD: best %s, %.1fx faster than euler in wall time (%.1fx in force evaluations)\n", best,
+                       num(at, "speedup_wall"), num(at, "speedup_evals"));
+            else if (best)
+                printf("\nat RMS 1e-4 CD: only %s brackets it; euler's rows do not, so no ratio to euler\n", best);
+            else
+                printf("\nat RMS 1e-4 CD: no method's rows bracket it\n");
         }
     }
     json_t *b = json_object_get(r, "dt_bias");
