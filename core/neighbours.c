@@ -33,6 +33,16 @@
 
 
 
+/* Bin numbering, z slowest: bin = (z ny + y) nx + x. The cells' order is
+ * the bins' (sort.c), so this is their order in memory. (z fastest, columns
+ * contiguous, measured three times on 100 x 100: no gain.) */
+static inline int bin_index(const st_nlist *nl, int bx, int by, int bz) { return (bz * nl->nby + by) * nl->nbx + bx; }
+static inline void bin_coords(const st_nlist *nl, int b, int *bx, int *by, int *bz) {
+    *bx = b % nl->nbx;
+    *by = (b / nl->nbx) % nl->nby;
+    *bz = b / (nl->nbx * nl->nby);
+}
+
 void st_nlist_free(st_nlist *nl) {
     free(nl->ref);
     free(nl->ref_id);
@@ -193,9 +203,9 @@ static int around(const st_nlist *nl, int bx, int by, int bz, int reach, int *ou
     int xs[5], ys[5], zs[5]; /* reach <= 2 */
     int mx = axis_bins(bx, nl->nbx, reach, 1, xs), my = axis_bins(by, nl->nby, reach, 1, ys),
         mz = axis_bins(bz, nl->nbz, reach, 0, zs), m = 0;
-    for (int c = 0; c < mz; c++)
+    for (int c = 0; c < mz; c++) /* z, then y, then x: ascending bin index */
         for (int b = 0; b < my; b++)
-            for (int a = 0; a < mx; a++) out[m++] = (zs[c] * nl->nby + ys[b]) * nl->nbx + xs[a];
+            for (int a = 0; a < mx; a++) out[m++] = bin_index(nl, xs[a], ys[b], zs[c]);
     return m;
 }
 
@@ -289,7 +299,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
         int bx = fx > 0 ? (fx < nbx ? (int)fx : nbx - 1) : 0;
         int by = fy > 0 ? (fy < nby ? (int)fy : nby - 1) : 0;
         int bz = fz > 0 ? (fz < nbz ? (int)fz : nbz - 1) : 0;
-        int b = (bz * nby + by) * nbx + bx;
+        int b = bin_index(nl, bx, by, bz);
         cb[i] = b;
         bs[b + 1]++;
     }
@@ -419,7 +429,6 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
     double hslow = ST_NL_HSLOW < 0.5 * skin ? ST_NL_HSLOW : 0.5 * skin;
     if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
-    const int nbx = nl->nbx, nby = nl->nby;
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
     double *h = nl->h;
     /* Allowances: hfast for the cells of a dividing pair and for cells that
@@ -469,7 +478,9 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         for (int f = 0; f < n; f++) {
             if (h[f] <= 0.5 * skin) continue; /* only a fast cell reaches beyond rl */
             int b = nl->cell_bin[f];
-            int mm = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 2, around_b);
+            int cx, cy, cz;
+            bin_coords(nl, b, &cx, &cy, &cz);
+            int mm = around(nl, cx, cy, cz, 2, around_b);
             gf[6] = (float)h[f];
             for (int k = 0; k < mm; k++) {
                 int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
@@ -504,7 +515,9 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         start[i] = (int)len;
         int b = nl->cell_bin[i];
         if (b != last_b) { /* consecutive cells mostly share a bin (sort.c) */
-            m = around(nl, b % nbx, (b / nbx) % nby, b / (nbx * nby), 1, around_b);
+            int cx, cy, cz;
+            bin_coords(nl, b, &cx, &cy, &cz);
+            m = around(nl, cx, cy, cz, 1, around_b);
             last_b = b;
         }
         double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
@@ -646,8 +659,9 @@ static int cmp_pair(const void *x, const void *y) {
         int around_b_[27], m_ = 1;                                                                          \
         if (use_bins) {                                                                                     \
             int bb_ = (b);                                                                                  \
-            m_ = around((nl), bb_ % (nl)->nbx, (bb_ / (nl)->nbx) % (nl)->nby, bb_ / ((nl)->nbx * (nl)->nby), 1, \
-                        around_b_);                                                                         \
+            int cx_, cy_, cz_;                                                                              \
+            bin_coords((nl), bb_, &cx_, &cy_, &cz_);                                                        \
+            m_ = around((nl), cx_, cy_, cz_, 1, around_b_);                                                 \
         }                                                                                                   \
         for (int q_ = 0; q_ < m_; q_++) {                                                                   \
             int e0_ = (use_bins) ? (nl)->bin_start[around_b_[q_]] : 0;                                      \
@@ -665,7 +679,7 @@ static int bin_at(const st_nlist *nl, const double *r) {
     int bx = fx > 0 ? (fx < nl->nbx ? (int)fx : nl->nbx - 1) : 0;
     int by = fy > 0 ? (fy < nl->nby ? (int)fy : nl->nby - 1) : 0;
     int bz = fz > 0 ? (fz < nl->nbz ? (int)fz : nl->nbz - 1) : 0;
-    return (bz * nl->nby + by) * nl->nbx + bx;
+    return bin_index(nl, bx, by, bz);
 }
 
 /* Runs the statements for every cell a (its slot now) in the build's cell
@@ -673,8 +687,9 @@ static int bin_at(const st_nlist *nl, const double *r) {
 #define FOR_NEAR_PB(nl, r, reach, ...)                                                                      \
     do {                                                                                                    \
         int nbs_[125], b_ = bin_at((nl), (r));                                                              \
-        int m_ = around((nl), b_ % (nl)->nbx, (b_ / (nl)->nbx) % (nl)->nby, b_ / ((nl)->nbx * (nl)->nby), (reach), \
-                        nbs_);                                                                              \
+        int cx_, cy_, cz_;                                                                                  \
+        bin_coords((nl), b_, &cx_, &cy_, &cz_);                                                             \
+        int m_ = around((nl), cx_, cy_, cz_, (reach), nbs_);                                                \
         for (int q_ = 0; q_ < m_; q_++)                                                                     \
             for (int ee_ = (nl)->bin_start[nbs_[q_]]; ee_ < (nl)->bin_start[nbs_[q_] + 1]; ee_++) {         \
                 int a = (nl)->hslot[(nl)->bin_cells[ee_]];                                                  \
