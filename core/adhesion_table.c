@@ -27,7 +27,11 @@
  * tighter than the double-precision formula it replaces (4e-15 and ~2e-9 at
  * gamma = 7; tests/unit/test_perf_equiv.c). For gamma = 7, D = 13. A scene
  * whose law no degree fits (very large gamma, e.g. 60) keeps the formula:
- * deg = -1. */
+ * deg = -1.
+ *
+ * (Not GSL's gsl_cheb_*: they fit and evaluate in double, and the law in
+ * double loses digits near d = 1; the nodes' values and the coefficients
+ * here are long double, rounded once.) */
 #include <math.h>
 #include <string.h>
 
