@@ -45,8 +45,7 @@ typedef long double ld;
 static ld q_over_x2(ld x) {
     if (fabsl(x) < 0.5L) {
         /* sum_{m >= 2} (-1)^m (1 - m) x^m / m!, over x^2 */
-        ld s = 0, term = 1; /* x^(m-2)/m! */
-        term = 0.5L;        /* m = 2 */
+        ld s = 0, term = 0.5L; /* x^(m-2)/m!, from m = 2 */
         for (int m = 2; m < 60; m++) {
             ld c = (m % 2 ? -1.0L : 1.0L) * (ld)(1 - m);
             s += c * term;

@@ -444,15 +444,14 @@ ST_AVX512 static void law_adh_table_avx512(long m, double *restrict X, double *r
 }
 #endif
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
-#define ST_HAVE_AVX2 1
+#if ST_HAVE_AVX2
 /* The same with AVX2 (no two-table permute there, and gathers are slow): the
  * four lanes' pieces read as rows of the transposed table coT, four
  * coefficients at a time, transposed 4 x 4 into registers; the rows are
  * zero above deg, and fma(0, t, c) = c, so Horner from coefficient 4G + 3
  * down gives the bits of st_adh_eval; the tail by st_adh_eval. */
-__attribute__((target("avx2,fma"))) static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y,
-                                                                   double *restrict Z, const st_adh_table *restrict t) {
+ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                                       const st_adh_table *restrict t) {
     const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), iw = _mm256_set1_pd(t->iw),
                   top = _mm256_set1_pd(ST_ADH_PIECES - 1);
     const int G = t->deg / 4;
@@ -489,8 +488,6 @@ __attribute__((target("avx2,fma"))) static void law_adh_table_avx2(long m, doubl
         Z[k] = g * Z[k];
     }
 }
-#else
-#define ST_HAVE_AVX2 0
 #endif
 
 /* The table law's path: 2 AVX-512, 1 AVX2, 0 the portable clones; -1 = not
@@ -502,7 +499,7 @@ static int law_pick(void) {
     if (st_avx512_usable()) return 2;
 #endif
 #if ST_HAVE_AVX2
-    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return 1;
+    if (st_avx2_usable()) return 1;
 #endif
     return 0;
 }
@@ -511,11 +508,11 @@ int st_kernel_adh_path(const st_adh_table *t, long m, double *X, double *Y, doub
     if (t->deg < 0) return -1;
     if (path == 0) law_adh_table(m, X, Y, Z, t);
 #if ST_HAVE_AVX2
-    else if (path == 1 && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))
+    else if (path == 1 && st_avx2_usable())
         law_adh_table_avx2(m, X, Y, Z, t);
 #endif
 #if ST_HAVE_AVX512
-    else if (path == 2 && __builtin_cpu_supports("avx512f"))
+    else if (path == 2 && st_avx512_usable())
         law_adh_table_avx512(m, X, Y, Z, t);
 #endif
     else
@@ -957,7 +954,6 @@ static void rotational_forces(const st_sim *s, const double *pos, double *f) {
 
 void st_rhs(st_sim *s, const double *pos, double *vel) {
     const st_params *p = s->P;
-    st_adh_table_set(&s->adh, p, s->rc); /* a no-op unless the parameters changed */
     memset(vel, 0, sizeof(double) * 3 * (size_t)s->n);
     s->nevals++;
     if (p->has_repulsion || p->has_adhesion) {

@@ -438,6 +438,7 @@ static inline double st_anchor_vector(const st_sim *s, const double *r, int i, d
 
 /* sim.c */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
+void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */
 st_status st_sim_step_one(st_sim *s, st_error *err);
 void st_sim_wrap(st_sim *s, double *pos);
 

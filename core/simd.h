@@ -1,7 +1,8 @@
 /* simd.h -- the AVX-512 pieces shared by the force kernel's packing
  * (forces.c) and the neighbour-list scan (neighbours.c). Each has a scalar
  * twin doing lane by lane the same IEEE operations, so both paths give the
- * same bits; ST_HAVE_AVX512 is 0 where the compiler cannot target it. */
+ * same bits; ST_HAVE_AVX512 and ST_HAVE_AVX2 are 0 where the compiler
+ * cannot target them. */
 #ifndef ST_SIMD_H
 #define ST_SIMD_H
 
@@ -32,6 +33,11 @@ static inline double st_min_image(double dx, double w, double iw) { return dx - 
 static inline int st_avx512_usable(void) {
     return !getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
 }
+
+/* The AVX2 paths (the adhesion table's; target("avx2,fma")). */
+#define ST_HAVE_AVX2 1
+#define ST_AVX2 __attribute__((target("avx2,fma")))
+static inline int st_avx2_usable(void) { return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"); }
 
 /* The periodic box, broadcast: w, d and their inverses. */
 typedef struct {
@@ -69,6 +75,7 @@ ST_AVX512 static inline __m512d st_sep8(__mmask8 live, const double *x, const do
 static inline __mmask8 st_live8(long left) { return left >= 8 ? 0xff : (__mmask8)((1u << left) - 1); }
 #else
 #define ST_HAVE_AVX512 0
+#define ST_HAVE_AVX2 0
 #endif
 
 #endif

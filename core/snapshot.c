@@ -165,8 +165,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     }
     s->phase = phase;
     s->P = &s->phases[phase].p;
-    s->rc = s->P->has_adhesion ? 2.0 : 1.0;
-    st_adh_table_set(&s->adh, s->P, s->rc);
+    st_sim_derive(s);
     if (n < 0) {
         bad(err, "cells.id", "must be an array");
         goto fail;

@@ -29,7 +29,12 @@
  * cell. The bases run in a child process each, so that their RSS is theirs.
  * Thread scaling: base40 and base100 again with parallel.threads = 2 (or
  * --threads N): the threaded kernel, whose cells are the same for any thread
- * count >= 2 (not the bits of threads = 1); wall seconds and the speed-up. */
+ * count >= 2 (not the bits of threads = 1); wall seconds and the speed-up.
+ * Flatness (when base10 and base100 both run): the two again in this
+ * process, taking turns in 12 rounds of ~0.5 s (2 short ones with --quick),
+ * so that both see the same speed of a shared machine; "flatness" in the
+ * JSON: both rates, the ratio of the totals and the rounds' median and
+ * extremes. */
 #include <malloc.h>
 #include <stdio.h>
 #include <stdlib.h>

@@ -568,6 +568,22 @@ static void check_adh_table(void) {
             }
             st_sim_free(s);
         }
+    { /* a live change of the law refits the table (st_sim_set -> the phase's derived state) */
+        dp_gamma = 7.0;
+        dp_form = "reference";
+        st_sim *s = dense_packing(300, 6.0, 8.0, 11);
+        if (s) {
+            int d7 = s->adh.deg;
+            st_error e = {0};
+            json_t *ov = json_pack("{s:f}", "forces.adhesion.gamma", 2.0);
+            st_status rc = st_sim_set(s, ov, &e);
+            json_decref(ov);
+            CHECK(rc == ST_OK && s->adh.gamma == 2.0 && s->adh.deg == 10 && d7 == 13,
+                  "st_sim_set of forces.adhesion.gamma 7 -> 2 refits the table (degree %d -> %d)", d7, s->adh.deg);
+            check_equivalence(s, "table law refitted by st_sim_set (gamma 2)");
+            st_sim_free(s);
+        }
+    }
     dp_gamma = 60.0; /* too narrow for degree 16 on 16 pieces: the formula */
     dp_form = "reference";
     st_sim *s = dense_packing(300, 6.0, 8.0, 7);
