@@ -64,9 +64,16 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->shandle);
     free(nl->xh);
     free(nl->fe); /* parallel: the threaded kernel's buffers */
+    for (int c = 0; c < ST_PAR_CHUNKS; c++) free(nl->cbuf[c]);
     free(nl->wbuf);
     memset(nl, 0, sizeof *nl);
     nl->n = -1;
+}
+
+static size_t par_build_memory(const st_nlist *nl) {
+    size_t b = 0;
+    for (int c = 0; c < ST_PAR_CHUNKS; c++) b += (size_t)nl->ccap[c] * 4;
+    return b;
 }
 
 size_t st_nlist_memory(const st_nlist *nl) {
@@ -74,7 +81,7 @@ size_t st_nlist_memory(const st_nlist *nl) {
     return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4 + 4) + (size_t)nl->ecap * 4 +
            (size_t)nl->hcap * 4 + (nl->xh ? (size_t)ST_NL_PB_EXTRA * 4 : 0) +
            (size_t)nl->bins_cap * 4 + (size_t)nl->kcap * ST_NL_KCOLS * 8 + (size_t)nl->xcap * 4 + (size_t)nl->xrcap * 4 +
-           (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
+           (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8 + par_build_memory(nl); /* parallel */
 }
 
 /* Valid for these positions? O(n), no allocation. A pair (i, j) missing
@@ -325,20 +332,20 @@ int st_nlist_reserve(st_nlist *nl, int n) {
     return 0;
 }
 
-/* The cells j = bc[lo .. e1) (bin order; positions bx, by, bz and
- * allowances bh, in single precision) within rc + min(h_i + h_j, skin) of
- * (xi, yi, zi), and at least sqrt(geo[7]) from it, appended to out in that
- * order; returns how many. geo: w, d, 1/w, 1/d, rc + margin, the cap on
+/* The cells j = bc[lo .. e1) above `above` (bin order; positions bx, by, bz
+ * and allowances bh, in single precision) within rc + min(h_i + h_j, skin)
+ * of (xi, yi, zi), and at least sqrt(geo[7]) from it, appended to out in
+ * that order; returns how many. geo: w, d, 1/w, 1/d, rc + margin, the cap on
  * h_i + h_j (skin), h_i, that bound; the margin covers the rounding to single
  * precision (a few extra candidates, never a missing one; the kernel
  * decides in double). May write 16 entries beyond the count (the caller
  * keeps room). */
-typedef long (*scan_fn)(const float *, const float *, const float *, const float *, const int *, int, int, float,
-                        float, float, const float *, int *);
+typedef long (*scan_fn)(const float *, const float *, const float *, const float *, const int *, int, int, int,
+                        float, float, float, const float *, int *);
 
 static long scan_scalar(const float *restrict bx, const float *restrict by, const float *restrict bz,
-                        const float *restrict bh, const int *restrict bc, int lo, int e1, float xi, float yi, float zi,
-                        const float *restrict geo, int *restrict out) {
+                        const float *restrict bh, const int *restrict bc, int lo, int e1, int above, float xi, float yi,
+                        float zi, const float *restrict geo, int *restrict out) {
     const float w = geo[0], d = geo[1], iw = geo[2], id = geo[3], rcm = geo[4], skin = geo[5], hi = geo[6], lo2 = geo[7];
     long len = 0;
     for (int jj = lo; jj < e1; jj++) {
@@ -347,7 +354,7 @@ static long scan_scalar(const float *restrict bx, const float *restrict by, cons
         dy = dy - __builtin_rintf(dy * id) * d;
         float hh = hi + bh[jj], r = rcm + (hh < skin ? hh : skin), d2 = dx * dx + dy * dy + dz * dz;
         out[len] = bc[jj]; /* branch-free append */
-        len += (d2 < r * r) & (d2 >= lo2);
+        len += (d2 < r * r) & (d2 >= lo2) & (bc[jj] > above);
     }
     return len;
 }
@@ -356,12 +363,13 @@ static long scan_scalar(const float *restrict bx, const float *restrict by, cons
 /* scan_scalar 16 cells at a time (the same operations lane by lane, so the
  * same rows). */
 ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restrict by, const float *restrict bz,
-                                  const float *restrict bh, const int *restrict bc, int lo, int e1, float xi, float yi,
-                                  float zi, const float *restrict geo, int *restrict out) {
+                                  const float *restrict bh, const int *restrict bc, int lo, int e1, int above, float xi,
+                                  float yi, float zi, const float *restrict geo, int *restrict out) {
     const __m512 w = _mm512_set1_ps(geo[0]), d = _mm512_set1_ps(geo[1]), iw = _mm512_set1_ps(geo[2]),
                  id = _mm512_set1_ps(geo[3]), rcm = _mm512_set1_ps(geo[4]), skin = _mm512_set1_ps(geo[5]),
                  hi = _mm512_set1_ps(geo[6]), lo2 = _mm512_set1_ps(geo[7]), vx = _mm512_set1_ps(xi),
                  vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
+    const __m512i ab = _mm512_set1_epi32(above);
     const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     long len = 0;
     for (int jj = lo; jj < e1; jj += 16) {
@@ -374,9 +382,9 @@ ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restric
         __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
         __m512 hh = _mm512_add_ps(hi, _mm512_maskz_loadu_ps(live, bh + jj));
         __m512 r = _mm512_add_ps(rcm, _mm512_mask_blend_ps(_mm512_cmp_ps_mask(hh, skin, _CMP_LT_OQ), skin, hh));
-        __mmask16 in = live & _mm512_cmp_ps_mask(d2, _mm512_mul_ps(r, r), _CMP_LT_OQ) &
-                       _mm512_cmp_ps_mask(d2, lo2, _CMP_GE_OQ);
         __m512i j = _mm512_maskz_loadu_epi32(live, bc + jj);
+        __mmask16 in = live & _mm512_cmp_ps_mask(d2, _mm512_mul_ps(r, r), _CMP_LT_OQ) &
+                       _mm512_cmp_ps_mask(d2, lo2, _CMP_GE_OQ) & _mm512_cmpgt_epi32_mask(j, ab);
         _mm512_storeu_si512((void *)(out + len), _mm512_maskz_compress_epi32(in, j));
         len += __builtin_popcount(in);
     }
@@ -408,12 +416,115 @@ static inline int first_after(const int *bc, int e0, int e1, int i) {
 
 /* Room for `need` entries in nbr (and the 16 a scan may write beyond, and a
  * row's slack). -1: out of memory. */
-static int grow_entries(st_nlist *nl, long need) {
-    long cap = st_next_cap(nl->ecap, nl->ecap + 1, 4096);
-    cap = st_next_cap(cap, need + 16 + ST_NL_SLACK, 4096);
-    if (st_grow((void **)&nl->nbr, sizeof(int), cap)) return -1;
-    nl->ecap = cap;
+/* Grow a buffer of list entries (*buf, capacity *cap) to hold need + room. */
+static int grow_buf(int **buf, long *cap, long need) {
+    long c = st_next_cap(*cap, *cap + 1, 4096);
+    c = st_next_cap(c, need + 16 + ST_NL_SLACK, 4096);
+    if (st_grow((void **)buf, sizeof(int), c)) return -1;
+    *cap = c;
     return 0;
+}
+
+static int grow_entries(st_nlist *nl, long need) { return grow_buf(&nl->nbr, &nl->ecap, need); }
+
+/* What the rows' scan of a build reads (st_nlist_build sets it up). */
+typedef struct {
+    st_nlist *nl;
+    const double *pos;
+    const float *bpx, *bpy, *bpz, *bph;
+    float geo[8];
+    const int *xs, *xrow;
+    /* parallel: the chunks' rows and lengths */
+    int nch, n;
+    long clen[ST_PAR_CHUNKS + 1]; /* chunk c's length at c + 1 (-1: out of memory), then the offsets */
+} rows_job;
+
+/* Rows i0 .. i1 - 1 of a build: for every i the j > i within rl (the scan),
+ * then its extra pairs; sorted, repeats dropped, ST_NL_SLACK free entries
+ * after each. Written into *buf from entry len (growing it, capacity *cap),
+ * start/stop/lim relative to *buf. Returns the new length, -1 when out of
+ * memory. Reads only the job and the build's cell list, writes only its own
+ * rows' start/stop/lim and *buf: chunks of rows can run side by side. */
+static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap, long len) {
+    st_nlist *nl = jb->nl;
+    const int *bs = nl->bin_start, *bc = nl->bin_cells, *xs = jb->xs, *xrow = jb->xrow;
+    const double *pos = jb->pos;
+    int *start = nl->start;
+    float geo[8];
+    memcpy(geo, jb->geo, sizeof geo);
+    int around_b[125], m = 0, last_b = -1;
+    for (int i = i0; i < i1; i++) {
+        start[i] = (int)len;
+        int b = nl->cell_bin[i];
+        if (b != last_b) { /* consecutive cells mostly share a bin (sort.c) */
+            int cx, cy, cz;
+            bin_coords(nl, b, &cx, &cy, &cz);
+            m = around(nl, cx, cy, cz, 1, around_b);
+            last_b = b;
+        }
+        double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
+        geo[6] = (float)nl->h[i];
+        /* Runs of consecutive bins (neighbours in x: around lists them
+         * ascending) are one range of bin_cells, scanned at once for the j
+         * above i; the scan starts at the first such j of the run's first
+         * bin that has one (bin_cells is ascending within a bin). A bin's
+         * cells come ascending, so the row comes out sorted (and sort_row
+         * has nothing to do) if each bin's first scanned cell is above the
+         * previous bin's last (true when the cells are in bin order,
+         * sort.c; read off bin_cells, not off the scan's output). */
+        int sorted = 1, last = -1;
+        for (int k = 0; k < m;) {
+            int k1 = k + 1;
+            while (k1 < m && around_b[k1] == around_b[k1 - 1] + 1) k1++;
+            int lo = -1;
+            for (; k < k1; k++) {
+                int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
+                if (e0 == e1) continue;
+                if (lo < 0) {
+                    if (bc[e1 - 1] <= i) continue; /* (in bin order: every bin before i's) */
+                    lo = first_after(bc, e0, e1, i);
+                    e0 = lo;
+                }
+                sorted &= last < bc[e0];
+                last = bc[e1 - 1];
+            }
+            if (lo < 0) continue;
+            int e1 = bs[around_b[k1 - 1] + 1];
+            if (len + (e1 - lo) + 16 + ST_NL_SLACK > *cap && grow_buf(buf, cap, len + (e1 - lo))) return -1;
+            len += scan(jb->bpx, jb->bpy, jb->bpz, jb->bph, bc, lo, e1, i, (float)xi, (float)yi, (float)zi, geo, *buf + len);
+        }
+        int ne = xs[i + 1] - xs[i];
+        if (len + ne + 16 + ST_NL_SLACK > *cap && grow_buf(buf, cap, len + ne)) return -1;
+        for (int q = xs[i]; q < xs[i + 1]; q++) (*buf)[len++] = xrow[q];
+        if (!sorted || ne) len = sort_row(*buf, start[i], len);
+        nl->stop[i] = (int)len;
+        len += ST_NL_SLACK; /* room for the repair */
+        nl->lim[i] = (int)len;
+    }
+    return len;
+}
+
+/* parallel: chunk c's rows into its own buffer, */
+static void rows_chunk(void *ctx, int c, int thread) {
+    rows_job *jb = ctx;
+    st_nlist *nl = jb->nl;
+    int i0 = (int)((long)jb->n * c / jb->nch), i1 = (int)((long)jb->n * (c + 1) / jb->nch);
+    jb->clen[c + 1] = build_rows(jb, i0, i1, &nl->cbuf[c], &nl->ccap[c], 0);
+}
+
+/* then copied to its place in nbr: the rows in order, as one scan would
+ * have written them. */
+static void rows_place(void *ctx, int c, int thread) {
+    rows_job *jb = ctx;
+    st_nlist *nl = jb->nl;
+    int i0 = (int)((long)jb->n * c / jb->nch), i1 = (int)((long)jb->n * (c + 1) / jb->nch);
+    long at = jb->clen[c], len = jb->clen[c + 1] - at;
+    if (len > 0) memcpy(nl->nbr + at, nl->cbuf[c], sizeof(int) * (size_t)len);
+    for (int i = i0; i < i1; i++) {
+        nl->start[i] += (int)at;
+        nl->stop[i] += (int)at;
+        nl->lim[i] += (int)at;
+    }
 }
 
 /* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
@@ -471,7 +582,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
      * and by the rows' scan is dropped as a repeat), into nbr as scratch (the
      * rows are written after), then bucketed by their lower index. */
     long nx = 0;
-    int around_b[125], m = 0, last_b = -1;
+    int around_b[125];
     {
         float gf[8] = {geo[0], geo[1], geo[2], geo[3], geo[4], (float)(2 * hfast), 0,
                        (float)((rl - 1e-4) * (rl - 1e-4))};
@@ -485,7 +596,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             for (int k = 0; k < mm; k++) {
                 int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
                 if (e1 - e0 + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, e1 - e0)) return -1;
-                long c = scan(bpx, bpy, bpz, bph, bc, e0, e1, (float)pos[3 * f], (float)pos[3 * f + 1],
+                long c = scan(bpx, bpy, bpz, bph, bc, e0, e1, -1, (float)pos[3 * f], (float)pos[3 * f + 1],
                               (float)pos[3 * f + 2], gf, nl->nbr);
                 for (long q = 0; q < c; q++)
                     if (add_extra(nl, &nx, f, nl->nbr[q])) return -1;
@@ -508,42 +619,24 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     for (int i = 0; i <= n; i++) nl->start[i] = xs[i];
     for (long e = 0; e < nx; e++) xrow[nl->start[nl->xbuf[2 * e]]++] = nl->xbuf[2 * e + 1];
 
-    /* Rows: j > i within rl, then the extra pairs; sorted, repeats dropped. */
-    long len = 0;
-    int *start = nl->start;
-    for (int i = 0; i < n; i++) {
-        start[i] = (int)len;
-        int b = nl->cell_bin[i];
-        if (b != last_b) { /* consecutive cells mostly share a bin (sort.c) */
-            int cx, cy, cz;
-            bin_coords(nl, b, &cx, &cy, &cz);
-            m = around(nl, cx, cy, cz, 1, around_b);
-            last_b = b;
+    /* Rows: j > i within rl, then the extra pairs; sorted, repeats dropped.
+     * parallel: with threads, fixed chunks of rows side by side, each into
+     * its own buffer, then put in place in chunk order: the same list. */
+    rows_job jb = {nl, pos, bpx, bpy, bpz, bph, {0}, xs, xrow, ST_PAR_CHUNKS, n, {0}};
+    memcpy(jb.geo, geo, sizeof geo);
+    long len;
+    if ((p->threads > 1 || nl->par_force) && n >= ST_PAR_MIN) {
+        st_pool_run(s, p->threads > 1 ? p->threads : 1, jb.nch, rows_chunk, &jb);
+        for (int c = 0; c < jb.nch; c++) {
+            if (jb.clen[c + 1] < 0) return -1;
+            jb.clen[c + 1] += jb.clen[c];
         }
-        double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
-        geo[6] = (float)h[i];
-        /* A bin's cells come ascending, so the row comes out sorted (and
-         * sort_row has nothing to do) if the ranges scanned are: each one's
-         * first above the previous one's last (true when the cells are in
-         * bin order, sort.c; read off bin_cells, not off the scan's output). */
-        int sorted = 1, last = -1;
-        for (int k = 0; k < m; k++) {
-            int e0 = bs[around_b[k]], e1 = bs[around_b[k] + 1];
-            if (e0 == e1 || bc[e1 - 1] <= i) continue;
-            int lo = first_after(bc, e0, e1, i);
-            if (len + (e1 - lo) + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + (e1 - lo))) return -1;
-            sorted &= last < bc[lo];
-            last = bc[e1 - 1];
-            len += scan(bpx, bpy, bpz, bph, bc, lo, e1, (float)xi, (float)yi, (float)zi, geo, nl->nbr + len);
-        }
-        int ne = xs[i + 1] - xs[i];
-        if (len + ne + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len + ne)) return -1;
-        for (int q = xs[i]; q < xs[i + 1]; q++) nl->nbr[len++] = xrow[q];
-        if (!sorted || ne) len = sort_row(nl->nbr, start[i], len);
-        nl->stop[i] = (int)len;
-        len += ST_NL_SLACK; /* room for the repair */
-        nl->lim[i] = (int)len;
-    }
+        len = jb.clen[jb.nch];
+        if (len + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len)) return -1;
+        st_pool_run(s, p->threads > 1 ? p->threads : 1, jb.nch, rows_place, &jb);
+        nl->par_builds++;
+    } else if ((len = build_rows(&jb, 0, n, &nl->nbr, &nl->ecap, 0)) < 0)
+        return -1;
     nl->len = len;
     nl->garbage = 0;
     if (kernel_scratch(nl, n)) return -1;

@@ -368,6 +368,32 @@ static void check_threads(json_t *snap150) {
         st_sim_free(a);
         st_sim_free(b);
     }
+    /* The threaded build (fixed row chunks side by side, each into its own
+     * buffer, put in place in chunk order) gives the serial build's list
+     * entry for entry, its free room included: at the same positions after
+     * 30 steps (cells of dividing pairs, hence the extra pairs of fast cells). */
+    {
+        st_sim *a = restore_threads(tiled, 1), *b = restore_threads(tiled, 1);
+        int ok = a && b && st_sim_step(a, 30, NULL, &e) == ST_OK && st_sim_step(b, 30, NULL, &e) == ST_OK &&
+                 same_cells(a, b);
+        int fast = 0;
+        for (int i = 0; ok && i < a->n; i++) fast += a->sib[i] >= 0;
+        b->nl.par_force = 1;
+        long pb = b->nl.par_builds;
+        ok = ok && st_nlist_build(a, a->pos, ST_NL_SKIN) == 0 && st_nlist_build(b, b->pos, ST_NL_SKIN) == 0;
+        int same = ok && a->nl.n == b->nl.n && a->nl.len == b->nl.len, rows = 0;
+        for (int i = 0; same && i < a->n; i++) {
+            same = a->nl.start[i] == b->nl.start[i] && a->nl.stop[i] == b->nl.stop[i] && a->nl.lim[i] == b->nl.lim[i] &&
+                   memcmp(a->nl.nbr + a->nl.start[i], b->nl.nbr + b->nl.start[i],
+                          sizeof(int) * (size_t)(a->nl.stop[i] - a->nl.start[i])) == 0;
+            rows += same;
+        }
+        CHECK(ok && same && fast > 0 && b->nl.par_builds == pb + 1 && a->nl.par_builds == 0,
+              "threaded list build = serial build: %d of %d rows, %ld entries (%d cells in dividing pairs)", rows,
+              a ? a->n : 0, a ? a->nl.len : 0, fast);
+        st_sim_free(a);
+        st_sim_free(b);
+    }
     long b0 = ref->births_total, d0 = ref->deaths_total;
     ref->nl.par_force = 1; /* the threaded kernel, on this thread alone */
     CHECK(st_sim_step(ref, STEPS, NULL, &e) == ST_OK && ref->pool == NULL && ref->nl.pversion > 1,
