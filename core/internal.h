@@ -194,8 +194,7 @@ typedef struct st_nlist {
     double *wbuf;            /* per-thread kernel scratch: ST_NL_KCOLS x kcap doubles per thread */
     long wcap;               /* doubles in wbuf */
     int par_force;           /* tests: the threaded kernel and build (on the caller alone) even with threads = 1 */
-    int *cbuf[ST_PAR_CHUNKS]; /* the threaded build's rows, chunk by chunk (ccap entries each) */
-    long ccap[ST_PAR_CHUNKS];
+    long cest[ST_PAR_CHUNKS]; /* the threaded build: each chunk's entries at the last one (its region's size) */
     long par_builds;         /* builds that ran threaded (diagnostics) */
 } st_nlist;
 

@@ -64,16 +64,9 @@ void st_nlist_free(st_nlist *nl) {
     free(nl->shandle);
     free(nl->xh);
     free(nl->fe); /* parallel: the threaded kernel's buffers */
-    for (int c = 0; c < ST_PAR_CHUNKS; c++) free(nl->cbuf[c]);
     free(nl->wbuf);
     memset(nl, 0, sizeof *nl);
     nl->n = -1;
-}
-
-static size_t par_build_memory(const st_nlist *nl) {
-    size_t b = 0;
-    for (int c = 0; c < ST_PAR_CHUNKS; c++) b += (size_t)nl->ccap[c] * 4;
-    return b;
 }
 
 size_t st_nlist_memory(const st_nlist *nl) {
@@ -81,7 +74,7 @@ size_t st_nlist_memory(const st_nlist *nl) {
     return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4 + 4) + (size_t)nl->ecap * 4 +
            (size_t)nl->hcap * 4 + (nl->xh ? (size_t)ST_NL_PB_EXTRA * 4 : 0) +
            (size_t)nl->bins_cap * 4 + (size_t)nl->kcap * ST_NL_KCOLS * 8 + (size_t)nl->xcap * 4 + (size_t)nl->xrcap * 4 +
-           (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8 + par_build_memory(nl); /* parallel */
+           (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
 }
 
 /* Valid for these positions? O(n), no allocation. A pair (i, j) missing
@@ -434,18 +427,20 @@ typedef struct {
     const float *bpx, *bpy, *bpz, *bph;
     float geo[8];
     const int *xs, *xrow;
-    /* parallel: the chunks' rows and lengths */
+    /* parallel: the chunks' regions of nbr and where their rows ended */
     int nch, n;
-    long clen[ST_PAR_CHUNKS + 1]; /* chunk c's length at c + 1 (-1: out of memory), then the offsets */
+    long base[ST_PAR_CHUNKS + 1], end[ST_PAR_CHUNKS];
 } rows_job;
 
 /* Rows i0 .. i1 - 1 of a build: for every i the j > i within rl (the scan),
  * then its extra pairs; sorted, repeats dropped, ST_NL_SLACK free entries
- * after each. Written into *buf from entry len (growing it, capacity *cap),
- * start/stop/lim relative to *buf. Returns the new length, -1 when out of
- * memory. Reads only the job and the build's cell list, writes only its own
- * rows' start/stop/lim and *buf: chunks of rows can run side by side. */
-static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap, long len) {
+ * after each. Written into *buf from entry len, start/stop/lim its offsets.
+ * With grow, *buf grows past its capacity *cap (-1 when out of memory);
+ * without, *cap is the end of the caller's region and -2 says the rows did
+ * not fit. Reads only the job and the build's cell list, writes only its own
+ * rows' start/stop/lim and entries: chunks of rows in separate regions can
+ * run side by side. */
+static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap, long len, int grow) {
     st_nlist *nl = jb->nl;
     const int *bs = nl->bin_start, *bc = nl->bin_cells, *xs = jb->xs, *xrow = jb->xrow;
     const double *pos = jb->pos;
@@ -490,11 +485,12 @@ static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap,
             }
             if (lo < 0) continue;
             int e1 = bs[around_b[k1 - 1] + 1];
-            if (len + (e1 - lo) + 16 + ST_NL_SLACK > *cap && grow_buf(buf, cap, len + (e1 - lo))) return -1;
+            if (len + (e1 - lo) + 16 + ST_NL_SLACK > *cap && (!grow || grow_buf(buf, cap, len + (e1 - lo))))
+                return grow ? -1 : -2;
             len += scan(jb->bpx, jb->bpy, jb->bpz, jb->bph, bc, lo, e1, i, (float)xi, (float)yi, (float)zi, geo, *buf + len);
         }
         int ne = xs[i + 1] - xs[i];
-        if (len + ne + 16 + ST_NL_SLACK > *cap && grow_buf(buf, cap, len + ne)) return -1;
+        if (len + ne + 16 + ST_NL_SLACK > *cap && (!grow || grow_buf(buf, cap, len + ne))) return grow ? -1 : -2;
         for (int q = xs[i]; q < xs[i + 1]; q++) (*buf)[len++] = xrow[q];
         if (!sorted || ne) len = sort_row(*buf, start[i], len);
         nl->stop[i] = (int)len;
@@ -504,27 +500,14 @@ static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap,
     return len;
 }
 
-/* parallel: chunk c's rows into its own buffer, */
+/* parallel: chunk c's rows into its region of nbr. */
 static void rows_chunk(void *ctx, int c, int thread) {
     rows_job *jb = ctx;
     st_nlist *nl = jb->nl;
     int i0 = (int)((long)jb->n * c / jb->nch), i1 = (int)((long)jb->n * (c + 1) / jb->nch);
-    jb->clen[c + 1] = build_rows(jb, i0, i1, &nl->cbuf[c], &nl->ccap[c], 0);
-}
-
-/* then copied to its place in nbr: the rows in order, as one scan would
- * have written them. */
-static void rows_place(void *ctx, int c, int thread) {
-    rows_job *jb = ctx;
-    st_nlist *nl = jb->nl;
-    int i0 = (int)((long)jb->n * c / jb->nch), i1 = (int)((long)jb->n * (c + 1) / jb->nch);
-    long at = jb->clen[c], len = jb->clen[c + 1] - at;
-    if (len > 0) memcpy(nl->nbr + at, nl->cbuf[c], sizeof(int) * (size_t)len);
-    for (int i = i0; i < i1; i++) {
-        nl->start[i] += (int)at;
-        nl->stop[i] += (int)at;
-        nl->lim[i] += (int)at;
-    }
+    int *buf = nl->nbr;
+    long lim = jb->base[c + 1];
+    jb->end[c] = build_rows(jb, i0, i1, &buf, &lim, jb->base[c], 0);
 }
 
 /* Rebuild at pos. Returns 0, or -1 when out of memory (the list is then
@@ -621,22 +604,46 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
 
     /* Rows: j > i within rl, then the extra pairs; sorted, repeats dropped.
      * parallel: with threads, fixed chunks of rows side by side, each into
-     * its own buffer, then put in place in chunk order: the same list. */
-    rows_job jb = {nl, pos, bpx, bpy, bpz, bph, {0}, xs, xrow, ST_PAR_CHUNKS, n, {0}};
+     * its own region of nbr, sized from the chunk's length at the previous
+     * build (the first one is serial), with 1/8 and 1 024 entries of room (the room a chunk
+     * leaves unused is not counted as the repairs' garbage). A chunk that does not
+     * fit its region sends the build to the serial scan. The rows are those
+     * of the serial scan, entry for entry; only where they sit differs. */
+    rows_job jb = {nl, pos, bpx, bpy, bpz, bph, {0}, xs, xrow, ST_PAR_CHUNKS, n, {0}, {0}};
     memcpy(jb.geo, geo, sizeof geo);
-    long len;
-    if ((p->threads > 1 || nl->par_force) && n >= ST_PAR_MIN) {
-        st_pool_run(s, p->threads > 1 ? p->threads : 1, jb.nch, rows_chunk, &jb);
+    long len = -2;
+    int threaded = (p->threads > 1 || nl->par_force) && n >= ST_PAR_MIN;
+    if (threaded && nl->cest[0] > 0) {
         for (int c = 0; c < jb.nch; c++) {
-            if (jb.clen[c + 1] < 0) return -1;
-            jb.clen[c + 1] += jb.clen[c];
+            long rows = (long)n * (c + 1) / jb.nch - (long)n * c / jb.nch;
+            long est = nl->cest[c];
+            if (est < rows * (8 + ST_NL_SLACK)) est = rows * (8 + ST_NL_SLACK);
+            jb.base[c + 1] = jb.base[c] + est + est / 8 + 1024;
         }
-        len = jb.clen[jb.nch];
-        if (len + 16 + ST_NL_SLACK > nl->ecap && grow_entries(nl, len)) return -1;
-        st_pool_run(s, p->threads > 1 ? p->threads : 1, jb.nch, rows_place, &jb);
-        nl->par_builds++;
-    } else if ((len = build_rows(&jb, 0, n, &nl->nbr, &nl->ecap, 0)) < 0)
-        return -1;
+        if (jb.base[jb.nch] + 16 > nl->ecap && grow_entries(nl, jb.base[jb.nch])) return -1;
+        st_pool_run(s, p->threads > 1 ? p->threads : 1, jb.nch, rows_chunk, &jb);
+        int fit = 1;
+        for (int c = 0; c < jb.nch; c++) {
+            if (jb.end[c] < 0) { /* did not fit: half as much again next time */
+                fit = 0;
+                nl->cest[c] = 3 * (jb.base[c + 1] - jb.base[c]) / 2;
+                continue;
+            }
+            nl->cest[c] = jb.end[c] - jb.base[c];
+        }
+        if (fit) {
+            len = jb.end[jb.nch - 1];
+            nl->par_builds++;
+        }
+    }
+    if (len == -2) {
+        if ((len = build_rows(&jb, 0, n, &nl->nbr, &nl->ecap, 0, 1)) < 0) return -1;
+        if (threaded && nl->cest[0] <= 0) /* the first: the chunks' lengths for the next */
+            for (int c = 0; c < jb.nch; c++) {
+                int i0 = (int)((long)n * c / jb.nch), i1 = (int)((long)n * (c + 1) / jb.nch);
+                nl->cest[c] = (i1 < n ? nl->start[i1] : len) - nl->start[i0];
+            }
+    }
     nl->len = len;
     nl->garbage = 0;
     if (kernel_scratch(nl, n)) return -1;

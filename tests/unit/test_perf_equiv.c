@@ -369,9 +369,10 @@ static void check_threads(json_t *snap150) {
         st_sim_free(b);
     }
     /* The threaded build (fixed row chunks side by side, each into its own
-     * buffer, put in place in chunk order) gives the serial build's list
-     * entry for entry, its free room included: at the same positions after
-     * 30 steps (cells of dividing pairs, hence the extra pairs of fast cells). */
+     * region of the list) gives the serial build's rows entry for entry, each
+     * with its free room: at the same positions after 30 steps (cells of
+     * dividing pairs, hence the extra pairs of fast cells); and again after
+     * a build whose regions were too small (the serial scan). */
     {
         st_sim *a = restore_threads(tiled, 1), *b = restore_threads(tiled, 1);
         int ok = a && b && st_sim_step(a, 30, NULL, &e) == ST_OK && st_sim_step(b, 30, NULL, &e) == ST_OK &&
@@ -379,18 +380,25 @@ static void check_threads(json_t *snap150) {
         int fast = 0;
         for (int i = 0; ok && i < a->n; i++) fast += a->sib[i] >= 0;
         b->nl.par_force = 1;
-        long pb = b->nl.par_builds;
-        ok = ok && st_nlist_build(a, a->pos, ST_NL_SKIN) == 0 && st_nlist_build(b, b->pos, ST_NL_SKIN) == 0;
-        int same = ok && a->nl.n == b->nl.n && a->nl.len == b->nl.len, rows = 0;
-        for (int i = 0; same && i < a->n; i++) {
-            same = a->nl.start[i] == b->nl.start[i] && a->nl.stop[i] == b->nl.stop[i] && a->nl.lim[i] == b->nl.lim[i] &&
-                   memcmp(a->nl.nbr + a->nl.start[i], b->nl.nbr + b->nl.start[i],
-                          sizeof(int) * (size_t)(a->nl.stop[i] - a->nl.start[i])) == 0;
-            rows += same;
+        /* the first threaded build is serial (it sizes the chunks' regions) */
+        ok = ok && st_nlist_build(a, a->pos, ST_NL_SKIN) == 0 && st_nlist_build(b, b->pos, ST_NL_SKIN) == 0 &&
+             b->nl.par_builds == 0 && b->nl.cest[0] > 0;
+        for (int round = 0; round < 2; round++) {
+            long pb = b->nl.par_builds;
+            if (round == 1) b->nl.cest[3] = 1; /* chunk 3's region far too small: the serial scan */
+            ok = ok && st_nlist_build(a, a->pos, ST_NL_SKIN) == 0 && st_nlist_build(b, b->pos, ST_NL_SKIN) == 0;
+            int same = ok && a->nl.n == b->nl.n, rows = 0;
+            for (int i = 0; same && i < a->n; i++) {
+                int len = a->nl.stop[i] - a->nl.start[i];
+                same = b->nl.stop[i] - b->nl.start[i] == len && b->nl.lim[i] - b->nl.stop[i] == ST_NL_SLACK &&
+                       memcmp(a->nl.nbr + a->nl.start[i], b->nl.nbr + b->nl.start[i], sizeof(int) * (size_t)len) == 0;
+                rows += same;
+            }
+            CHECK(ok && same && fast > 0 && b->nl.par_builds == pb + (round == 0) && a->nl.par_builds == 0,
+                  "%s: the serial build's rows, %d of %d, %ld entries (%d cells in dividing pairs)",
+                  round ? "a chunk that does not fit: the serial scan" : "threaded list build", rows, a ? a->n : 0,
+                  a ? a->nl.len : 0, fast);
         }
-        CHECK(ok && same && fast > 0 && b->nl.par_builds == pb + 1 && a->nl.par_builds == 0,
-              "threaded list build = serial build: %d of %d rows, %ld entries (%d cells in dividing pairs)", rows,
-              a ? a->n : 0, a ? a->nl.len : 0, fast);
         st_sim_free(a);
         st_sim_free(b);
     }
