@@ -407,9 +407,9 @@ static inline int first_after(const int *bc, int e0, int e1, int i) {
     return lo;
 }
 
-/* Room for `need` entries in nbr (and the 16 a scan may write beyond, and a
- * row's slack). -1: out of memory. */
-/* Grow a buffer of list entries (*buf, capacity *cap) to hold need + room. */
+/* Room for `need` entries in a buffer of list entries (*buf, capacity
+ * *cap), and the 16 a scan may write beyond, and a row's slack. -1: out of
+ * memory. */
 static int grow_buf(int **buf, long *cap, long need) {
     long c = st_next_cap(*cap, *cap + 1, 4096);
     c = st_next_cap(c, need + 16 + ST_NL_SLACK, 4096);
@@ -605,10 +605,11 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     /* Rows: j > i within rl, then the extra pairs; sorted, repeats dropped.
      * parallel: with threads, fixed chunks of rows side by side, each into
      * its own region of nbr, sized from the chunk's length at the previous
-     * build (the first one is serial), with 1/8 and 1 024 entries of room (the room a chunk
-     * leaves unused is not counted as the repairs' garbage). A chunk that does not
-     * fit its region sends the build to the serial scan. The rows are those
-     * of the serial scan, entry for entry; only where they sit differs. */
+     * build (the first one is serial) with 1/8 and 1 024 entries of room;
+     * the room a chunk leaves unused is not counted as the repairs' garbage.
+     * A chunk that does not fit its region sends the build to the serial
+     * scan. The rows are those of the serial scan, entry for entry; only
+     * where they sit differs (no result depends on that). */
     rows_job jb = {nl, pos, bpx, bpy, bpz, bph, {0}, xs, xrow, ST_PAR_CHUNKS, n, {0}, {0}};
     memcpy(jb.geo, geo, sizeof geo);
     long len = -2;
