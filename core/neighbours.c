@@ -500,11 +500,14 @@ static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap,
     return len;
 }
 
+/* parallel: the first row of chunk c of nch over n rows (c = nch: n). */
+static inline int chunk_row(int n, int c, int nch) { return (int)((long)n * c / nch); }
+
 /* parallel: chunk c's rows into its region of nbr. */
 static void rows_chunk(void *ctx, int c, int thread) {
     rows_job *jb = ctx;
     st_nlist *nl = jb->nl;
-    int i0 = (int)((long)jb->n * c / jb->nch), i1 = (int)((long)jb->n * (c + 1) / jb->nch);
+    int i0 = chunk_row(jb->n, c, jb->nch), i1 = chunk_row(jb->n, c + 1, jb->nch);
     int *buf = nl->nbr;
     long lim = jb->base[c + 1];
     jb->end[c] = build_rows(jb, i0, i1, &buf, &lim, jb->base[c], 0);
@@ -616,7 +619,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     int threaded = (p->threads > 1 || nl->par_force) && n >= ST_PAR_MIN;
     if (threaded && nl->cest[0] > 0) {
         for (int c = 0; c < jb.nch; c++) {
-            long rows = (long)n * (c + 1) / jb.nch - (long)n * c / jb.nch;
+            long rows = chunk_row(n, c + 1, jb.nch) - chunk_row(n, c, jb.nch);
             long est = nl->cest[c];
             if (est < rows * (8 + ST_NL_SLACK)) est = rows * (8 + ST_NL_SLACK);
             jb.base[c + 1] = jb.base[c] + est + est / 8 + 1024;
@@ -641,7 +644,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         if ((len = build_rows(&jb, 0, n, &nl->nbr, &nl->ecap, 0, 1)) < 0) return -1;
         if (threaded && nl->cest[0] <= 0) /* the first: the chunks' lengths for the next */
             for (int c = 0; c < jb.nch; c++) {
-                int i0 = (int)((long)n * c / jb.nch), i1 = (int)((long)n * (c + 1) / jb.nch);
+                int i0 = chunk_row(n, c, jb.nch), i1 = chunk_row(n, c + 1, jb.nch);
                 nl->cest[c] = (i1 < n ? nl->start[i1] : len) - nl->start[i0];
             }
     }

@@ -404,8 +404,10 @@ static void check_threads(json_t *snap150) {
     }
     long b0 = ref->births_total, d0 = ref->deaths_total;
     ref->nl.par_force = 1; /* the threaded kernel, on this thread alone */
-    CHECK(st_sim_step(ref, STEPS, NULL, &e) == ST_OK && ref->pool == NULL && ref->nl.pversion > 1,
-          "threaded kernel on 1 thread: %ld steps, no pool (list version %ld)", STEPS, ref->nl.pversion);
+    CHECK(st_sim_step(ref, STEPS, NULL, &e) == ST_OK && ref->pool == NULL && ref->nl.pversion > 1 &&
+              ref->nl.par_builds > 0,
+          "threaded kernel and build on 1 thread: %ld steps, no pool (list version %ld, %ld threaded builds)", STEPS,
+          ref->nl.pversion, ref->nl.par_builds);
     CHECK(ref->births_total > b0 && ref->deaths_total >= d0 && ref->nl.repairs + ref->nl.builds > 1,
           "events in the run (%ld births, %ld deaths, %ld repairs, %ld builds)", ref->births_total - b0,
           ref->deaths_total - d0, ref->nl.repairs, ref->nl.builds);
@@ -413,8 +415,9 @@ static void check_threads(json_t *snap150) {
     for (int q = 0; q < 4; q++) {
         st_sim *s = restore_threads(tiled, T[q]);
         int ok = s && st_sim_step(s, STEPS, NULL, &e) == ST_OK;
-        CHECK(ok && s->pool != NULL && s->nl.pversion > 1, "threads = %d: %ld steps on the pool (list version %ld)", T[q],
-              STEPS, s ? s->nl.pversion : 0);
+        CHECK(ok && s->pool != NULL && s->nl.pversion > 1 && s->nl.par_builds > 0,
+              "threads = %d: %ld steps on the pool (list version %ld, %ld threaded builds)", T[q], STEPS,
+              s ? s->nl.pversion : 0, s ? s->nl.par_builds : 0);
         CHECK(same_cells(ref, s), "threads = %d: the same cells as 1 thread, bit for bit (%d cells, %ld pairs)", T[q],
               s ? s->n : 0, s ? s->npairs : 0);
         st_sim_free(s);
