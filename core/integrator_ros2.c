@@ -323,44 +323,68 @@ static void precond_build(const st_sim *s, ws_t *w, double gh) {
     w->gh = gh;
 }
 
-/* out = (I + gh L) x */
-static void wmul(const st_sim *s, const ws_t *w, double gh, const double *x, double *out) {
-    size_t n3 = 3 * (size_t)s->n;
-    memset(out, 0, sizeof(double) * n3);
+/* out = (I + gh L) x; returns x^T out. The pairs come in runs of one i (the
+ * list is by rows): row i's terms are summed in registers and added to
+ * out_i once, so consecutive pairs do not wait on each other's stores. */
+static double wmul(const st_sim *s, const ws_t *w, double gh, const double *x, double *out) {
+    int n = s->n;
+    memset(out, 0, sizeof(double) * 3 * (size_t)n);
     const int *pi = w->pi, *pj = w->pj;
     const double *pb = w->pb;
-    for (long q = 0; q < w->np; q++) { /* block of L: a u u^T + t I, a = g' - g/d, t = g/d */
-        const double *B = pb + 5 * q, *xi = x + 3 * pi[q], *xj = x + 3 * pj[q];
-        double e0 = xi[0] - xj[0], e1 = xi[1] - xj[1], e2 = xi[2] - xj[2];
-        double ue = B[3] * (B[0] * e0 + B[1] * e1 + B[2] * e2), t = B[4];
-        double c0 = ue * B[0] + t * e0, c1 = ue * B[1] + t * e1, c2 = ue * B[2] + t * e2;
-        double *oi = out + 3 * pi[q], *oj = out + 3 * pj[q];
-        oi[0] += c0;
-        oi[1] += c1;
-        oi[2] += c2;
-        oj[0] -= c0;
-        oj[1] -= c1;
-        oj[2] -= c2;
-    }
-    if (w->nm)
-        for (int i = 0; i < s->n; i++) {
-            const double *M = w->mb + 6 * i, *xi = x + 3 * i;
-            double *o = out + 3 * i;
-            o[0] += M[0] * xi[0] + M[1] * xi[1] + M[2] * xi[2];
-            o[1] += M[1] * xi[0] + M[3] * xi[1] + M[4] * xi[2];
-            o[2] += M[2] * xi[0] + M[4] * xi[1] + M[5] * xi[2];
+    for (long q = 0, np = w->np; q < np;) { /* block of L: a u u^T + t I, a = g' - g/d, t = g/d */
+        int i = pi[q];
+        double x0 = x[3 * i], x1 = x[3 * i + 1], x2 = x[3 * i + 2], s0 = 0, s1 = 0, s2 = 0;
+        for (; q < np && pi[q] == i; q++) {
+            const double *B = pb + 5 * q, *xj = x + 3 * pj[q];
+            double e0 = x0 - xj[0], e1 = x1 - xj[1], e2 = x2 - xj[2];
+            double ue = B[3] * (B[0] * e0 + B[1] * e1 + B[2] * e2), t = B[4];
+            double c0 = ue * B[0] + t * e0, c1 = ue * B[1] + t * e1, c2 = ue * B[2] + t * e2;
+            double *oj = out + 3 * pj[q];
+            s0 += c0;
+            s1 += c1;
+            s2 += c2;
+            oj[0] -= c0;
+            oj[1] -= c1;
+            oj[2] -= c2;
         }
-    for (size_t q = 0; q < n3; q++) out[q] = x[q] + gh * out[q];
+        out[3 * i] += s0;
+        out[3 * i + 1] += s1;
+        out[3 * i + 2] += s2;
+    }
+    double xo = 0;
+    for (int i = 0; i < n; i++) {
+        const double *xi = x + 3 * i;
+        double *o = out + 3 * i, o0 = o[0], o1 = o[1], o2 = o[2];
+        if (w->nm) {
+            const double *M = w->mb + 6 * i;
+            o0 += M[0] * xi[0] + M[1] * xi[1] + M[2] * xi[2];
+            o1 += M[1] * xi[0] + M[3] * xi[1] + M[4] * xi[2];
+            o2 += M[2] * xi[0] + M[4] * xi[1] + M[5] * xi[2];
+        }
+        o[0] = xi[0] + gh * o0;
+        o[1] = xi[1] + gh * o1;
+        o[2] = xi[2] + gh * o2;
+        xo += xi[0] * o[0] + xi[1] * o[1] + xi[2] * o[2];
+    }
+    return xo;
 }
 
-static void pmul(const st_sim *s, const ws_t *w, const double *x, double *out) {
-    for (int i = 0; i < s->n; i++) {
-        const double *P = w->pinv + 6 * i, *xi = x + 3 * i;
-        double *o = out + 3 * i;
-        o[0] = P[0] * xi[0] + P[1] * xi[1] + P[2] * xi[2];
-        o[1] = P[1] * xi[0] + P[3] * xi[1] + P[4] * xi[2];
-        o[2] = P[2] * xi[0] + P[4] * xi[1] + P[5] * xi[2];
+/* z = P r for the block-Jacobi preconditioner; *rz = r^T z; returns the
+ * largest per-cell |z_i| (INFINITY if not finite). */
+static double pmul(int n, const ws_t *w, const double *r, double *z, double *rz) {
+    double m = 0, d = 0;
+    for (int i = 0; i < n; i++) {
+        const double *P = w->pinv + 6 * i, *ri = r + 3 * i;
+        double *o = z + 3 * i;
+        o[0] = P[0] * ri[0] + P[1] * ri[1] + P[2] * ri[2];
+        o[1] = P[1] * ri[0] + P[3] * ri[1] + P[4] * ri[2];
+        o[2] = P[2] * ri[0] + P[4] * ri[1] + P[5] * ri[2];
+        d += ri[0] * o[0] + ri[1] * o[1] + ri[2] * o[2];
+        double c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+        if (!(c <= m)) m = c; /* also takes a NaN */
     }
+    *rz = d;
+    return isfinite(m) ? sqrt(m) : INFINITY;
 }
 
 /* Solve (I + gh L) x = b by block-Jacobi preconditioned CG from x = 0 until
@@ -377,28 +401,21 @@ static int pcg(const st_sim *s, ws_t *w, double gh, const double *b, double *x, 
         memcpy(x, b, sizeof(double) * n3);
         return 0;
     }
-    pmul(s, w, r, z);
-    if (!(scale * st_cell_max(n, z, NULL) > atol)) return 0;
+    double rz;
+    if (!(scale * pmul(n, w, r, z, &rz) > atol)) return 0;
     memcpy(pv, z, sizeof(double) * n3);
-    double rz = 0;
-    for (size_t k = 0; k < n3; k++) rz += r[k] * z[k];
     for (int it = 1; it <= maxit; it++) {
-        wmul(s, w, gh, pv, q);
-        double pq = 0;
-        for (size_t k = 0; k < n3; k++) pq += pv[k] * q[k];
+        double pq = wmul(s, w, gh, pv, q);
         if (!(pq > 0) || !isfinite(pq)) return -1;
         double al = rz / pq;
         for (size_t k = 0; k < n3; k++) {
             x[k] += al * pv[k];
             r[k] -= al * q[k];
         }
-        pmul(s, w, r, z);
+        double rz2, zm = scale * pmul(n, w, r, z, &rz2);
         w->iters++;
-        double zm = scale * st_cell_max(n, z, NULL);
         if (!isfinite(zm)) return -1;
         if (zm <= atol) return it;
-        double rz2 = 0;
-        for (size_t k = 0; k < n3; k++) rz2 += r[k] * z[k];
         double be = rz2 / rz;
         rz = rz2;
         for (size_t k = 0; k < n3; k++) pv[k] = z[k] + be * pv[k];
@@ -458,8 +475,12 @@ static st_status ros2_step(st_sim *s, double dt, st_error *err) {
         }
         if (!fail) {
             st_eval_at(s, y1, ev, b);
-            for (size_t q = 0; q < n3; q++) b[q] -= 2.0 * k1[q];
+            /* k2 = d - k1 with W d = F(y1) - 2 k1 + W k1, and W k1 = f0 up to
+             * the first solve's residual: a right-hand side of O(h) in the
+             * smooth components, so CG starts closer. */
+            for (size_t q = 0; q < n3; q++) b[q] += f0[q] - 2.0 * k1[q];
             if (pcg(s, w, gh, b, k2, hs, atol, maxit) < 0) fail = 1;
+            for (size_t q = 0; q < n3; q++) k2[q] -= k1[q];
         }
         if (!fail) {
             for (size_t q = 0; q < n3; q++) {

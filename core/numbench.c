@@ -207,14 +207,41 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     static const double tol_rkc[] = {1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5, 1e-6, 0};
     static const double tol_ros[] = {3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 1e-5, 1e-6, 0};
     const double *edt = event_dt > 1.0 / 120 + 1e-12 ? euler_dt_off : euler_dt_mem;
-    run_t runs[40];
+    run_t runs[48];
     int nr = 0;
     memset(runs, 0, sizeof runs);
+    st_phase *ph = NULL;
+    int nph = 0;
+    if (st_phases_build(scene, &ph, &nph, err)) return err ? err->code : ST_ERR_INVALID;
+    double ref_w = ph[0].p.width, ref_d = ph[0].p.depth;
+    free(ph);
     for (int k = 0; edt[k]; k++) {
         if (quick && (edt[k] < 1.0 / 500 || edt[k] > 1.0 / 50)) continue;
         runs[nr++] = (run_t){.method = "euler", .dt = edt[k]};
     }
-    for (int k = 0; tol_bs[k]; k++) {
+    run_t ref = {.method = "bs23", .dt = event_dt, .tol = quick ? 1e-8 : 1e-9};
+    st_status rc = run_once(scene, hours, &ref, 0, err);
+    wall_stats(&ref);
+    if (!rc && ref.rc) {
+        rc = st_error_set(err, ST_ERR_UNSTABLE, "scene", "bench numerics: the reference run failed: %s", ref.msg);
+        goto done;
+    }
+    /* Long spans: euler's error grows with the span, so its ladder may end
+     * above 1e-4 CD and nothing would bracket the comparison. Halve its dt
+     * (at most 4 times) until a row is below 1e-4; these rows' first repeat
+     * runs here, the others in the round-robin. Not with quick, not for the
+     * membrane case (its euler error is the projection's and levels off). */
+    if (!rc && !quick && edt == euler_dt_off) {
+        for (int extra = 0; extra <= 4 && nr > 0 && !rc; extra++) {
+            run_t *last = &runs[nr - 1];
+            if (last->nw == 0 && (rc = run_once(scene, hours, last, 0, err))) break;
+            errors(last, &ref, ref_w, ref_d);
+            if (last->rc || !(last->rms > 1e-4) || extra == 4) break;
+            runs[nr] = (run_t){.method = "euler", .dt = 0.5 * last->dt};
+            nr++;
+        }
+    }
+    for (int k = 0; tol_bs[k] && !rc; k++) {
         if (quick && tol_bs[k] < 1e-5) continue;
         runs[nr++] = (run_t){.method = "bs23", .dt = event_dt, .tol = tol_bs[k]};
     }
@@ -230,35 +257,20 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
         if (quick && tol_ros[k] < 1e-5) continue;
         runs[nr++] = (run_t){.method = "ros2", .dt = event_dt, .tol = tol_ros[k]};
     }
-    run_t ref = {.method = "bs23", .dt = event_dt, .tol = quick ? 1e-8 : 1e-9};
-    st_status rc = run_once(scene, hours, &ref, 0, err);
-    wall_stats(&ref);
     if (repeats < 1) repeats = 1;
     if (repeats > 16) repeats = 16;
     for (int k = 0; k < repeats && !rc; k++) /* round-robin: see the top of the file */
-        for (int q = 0; q < nr && !rc; q++) rc = run_once(scene, hours, &runs[q], k, err);
+        for (int q = 0; q < nr && !rc; q++)
+            if (runs[q].nw <= k) rc = run_once(scene, hours, &runs[q], k, err);
     for (int q = 0; q < nr; q++) wall_stats(&runs[q]);
     if (rc) goto done;
-    if (ref.rc) {
-        rc = st_error_set(err, ST_ERR_UNSTABLE, "scene", "bench numerics: the reference run failed: %s", ref.msg);
-        goto done;
-    }
-    const st_params *p0 = NULL;
-    st_phase *ph = NULL;
-    int nph = 0;
-    if (st_phases_build(scene, &ph, &nph, err)) {
-        rc = err ? err->code : ST_ERR_INVALID;
-        goto done;
-    }
-    p0 = &ph[0].p;
     for (int k = 0; k < nr; k++) {
-        errors(&runs[k], &ref, p0->width, p0->depth);
+        errors(&runs[k], &ref, ref_w, ref_d);
         runs[k].order = NAN;
         if (k > 0 && !strcmp(runs[k].method, runs[k - 1].method) && runs[k].rms > 0 && runs[k - 1].rms > 0 &&
             runs[k].evals != runs[k - 1].evals)
             runs[k].order = log(runs[k - 1].rms / runs[k].rms) / log((double)runs[k].evals / runs[k - 1].evals);
     }
-    free(ph);
     json_t *rows = json_array();
     for (int k = 0; k < nr; k++) json_array_append_new(rows, run_json(&runs[k]));
     double ew, ee, bw = INFINITY, be = NAN;
@@ -377,6 +389,16 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
         }
         bias_hours = json_number_value(v);
     }
+    int want_off = 1, want_mem = 1;
+    if (options && (v = json_object_get(options, "case"))) {
+        const char *c = json_is_string(v) ? json_string_value(v) : "";
+        want_off = !strcmp(c, "events-off") || !strcmp(c, "both");
+        want_mem = !strcmp(c, "membrane") || !strcmp(c, "both");
+        if (!want_off && !want_mem) {
+            st_error_set(err, ST_ERR_INVALID, "options.case", "'options.case' must be \"events-off\", \"membrane\" or \"both\"");
+            return NULL;
+        }
+    }
     if (options && (v = json_object_get(options, "bias"))) bias = json_is_true(v);
     if (scene_or_null) bias = options && json_is_true(json_object_get(options, "bias"));
 
@@ -397,8 +419,8 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
         json_decref(sc);
     } else {
         json_t *a = st_scene_preset("mechanics"), *b = st_scene_preset("mechanics-membrane");
-        rc = bench_case("events-off", a, hours, 0.25, quick, repeats, cases, err);
-        if (!rc) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, repeats, cases, err);
+        if (want_off) rc = bench_case("events-off", a, hours, 0.25, quick, repeats, cases, err);
+        if (!rc && want_mem) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, repeats, cases, err);
         json_decref(a);
         json_decref(b);
     }

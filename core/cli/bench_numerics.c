@@ -1,5 +1,5 @@
 /* bench_numerics.c -- `stratum bench numerics [--json] [--csv FILE] [--quick]
- * [--scene SCENE] [--hours H] [--seeds N] [--repeats R] [--no-bias]`: the
+ * [--scene SCENE] [--hours H] [--case C] [--seeds N] [--repeats R] [--no-bias]`: the
  * work-precision report (core/numbench.c) as a table on stdout, JSON, and CSV.
  * Wall times are medians over R repeats (3; 1 with --quick). */
 #include <math.h>
@@ -26,12 +26,13 @@ int cli_bench_numerics(int argc, char **argv) {
         else if (!strcmp(a, "--csv") && i + 1 < argc) csv = argv[++i];
         else if (!strcmp(a, "--scene") && i + 1 < argc) scene_arg = argv[++i];
         else if (!strcmp(a, "--hours") && i + 1 < argc) json_object_set_new(opt, "hours", json_real(atof(argv[++i])));
+        else if (!strcmp(a, "--case") && i + 1 < argc) json_object_set_new(opt, "case", json_string(argv[++i]));
         else if (!strcmp(a, "--seeds") && i + 1 < argc) json_object_set_new(opt, "seeds", json_integer(atoi(argv[++i])));
         else if (!strcmp(a, "--repeats") && i + 1 < argc)
             json_object_set_new(opt, "repeats", json_integer(atoi(argv[++i])));
         else {
             fprintf(stderr, "usage: stratum bench numerics [--json] [--csv FILE] [--quick] [--scene SCENE] [--hours H]\n"
-                            "                              [--seeds N] [--repeats R] [--no-bias]\n");
+                            "                              [--case events-off|membrane|both] [--seeds N] [--repeats R] [--no-bias]\n");
             json_decref(opt);
             return 2;
         }
