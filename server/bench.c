@@ -60,7 +60,17 @@ static void *bench_main(void *arg) {
 void sd_h_bench_create(sd_req *r) {
     json_t *scene = json_object_get(r->body, "scene");
     json_t *opts = json_object();
-    const char *keys[] = {"quick", "hours", "seeds", "bias_hours", "bias"};
+    const char *keys[] = {"quick", "hours", "seeds", "bias_hours", "bias", "case", "repeats"};
+    const char *cs = json_string_value(json_object_get(r->body, "case"));
+    if (cs && strcmp(cs, "events-off") && strcmp(cs, "membrane") && strcmp(cs, "both")) {
+        sd_reply_error(r, "bad_field", "case", "'case' must be \"events-off\", \"membrane\" or \"both\"");
+        return;
+    }
+    json_t *rp = json_object_get(r->body, "repeats");
+    if (rp && json_integer_value(rp) > 16) {
+        sd_reply_error(r, "bad_field", "repeats", "'repeats' must be an integer in [1, 16]");
+        return;
+    }
     for (size_t k = 0; k < sizeof keys / sizeof *keys; k++) {
         json_t *v = json_object_get(r->body, keys[k]);
         if (v) json_object_set(opts, keys[k], v);

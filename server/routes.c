@@ -62,6 +62,8 @@ static const sd_field F_BENCH[] = {
     {"seeds", SD_T_INTEGER, SD_F_POSITIVE, "Seeds of the dt-bias study. Default: 8."},
     {"bias_hours", SD_T_NUMBER, SD_F_POSITIVE, "Protocol length of the dt-bias study, h. Default: 12."},
     {"bias", SD_T_BOOL, 0, "Run the dt-bias study of the headline statistic. Default: true."},
+    {"case", SD_T_STRING, 0, "Without a scene: \"events-off\", \"membrane\" or \"both\" (default)."},
+    {"repeats", SD_T_INTEGER, SD_F_POSITIVE, "Timed repeats of every row, 1..16 (the median is reported). Default: 3, 1 with quick."},
     {NULL, 0, 0, NULL},
 };
 

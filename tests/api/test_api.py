@@ -358,6 +358,9 @@ class TestBenchNumerics(Base):
     def test_bench_numerics_errors(self):
         self.raw_error("POST", "/bench/numerics", json.dumps({"quick": "yes"}), 400, "bad_field", "quick")
         self.raw_error("POST", "/bench/numerics", json.dumps({"scene": "no-such"}), 400, "invalid_scene", "scene")
+        self.raw_error("POST", "/bench/numerics", json.dumps({"case": "events"}), 400, "bad_field", "case")
+        self.raw_error("POST", "/bench/numerics", json.dumps({"repeats": 17}), 400, "bad_field", "repeats")
+        self.raw_error("POST", "/bench/numerics", json.dumps({"repeats": 0}), 400, "bad_field", "repeats")
         self.raw_error("GET", "/bench/numerics/b999", None, 404, "unknown_bench")
 
 

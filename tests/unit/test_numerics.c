@@ -479,5 +479,36 @@ int main(void) {
             json_decref(sc);
         }
     }
+
+    /* --- 9. the work-precision report: one case on request, a bad case named -------- */
+    {
+        json_t *opt = json_pack("{s:b, s:b, s:f, s:s}", "quick", 1, "bias", 0, "hours", 0.5, "case", "events-off");
+        st_error e2 = {0};
+        json_t *rep = st_bench_numerics(NULL, opt, &e2);
+        json_t *cases = rep ? json_object_get(rep, "cases") : NULL;
+        json_t *c0 = json_array_get(cases, 0);
+        CHECK(json_array_size(cases) == 1 && !strcmp(json_string_value(json_object_get(c0, "name")), "events-off"),
+              "bench numerics case=events-off: that case only (%s)", rep ? "" : e2.message);
+        /* euler's rows: the error falls with dt, by about half per halving (first order) */
+        double prev = INFINITY;
+        int ne = 0, falls = 1;
+        size_t k;
+        json_t *row;
+        json_array_foreach(json_object_get(c0, "runs"), k, row) {
+            if (strcmp(json_string_value(json_object_get(row, "method")), "euler")) continue;
+            double rms = json_number_value(json_object_get(row, "rms"));
+            if (ne++ && !(rms < 0.75 * prev && rms > 0.25 * prev)) falls = 0;
+            prev = rms;
+        }
+        CHECK(ne >= 3 && falls, "bench numerics: euler's %d rows fall at first order", ne);
+        json_decref(rep);
+        json_object_set_new(opt, "case", json_string("events"));
+        memset(&e2, 0, sizeof e2);
+        rep = st_bench_numerics(NULL, opt, &e2);
+        CHECK(!rep && !strcmp(e2.field, "options.case"), "bench numerics rejects case=events: [%s] %s", e2.field,
+              e2.message);
+        json_decref(rep);
+        json_decref(opt);
+    }
     return CHECK_DONE();
 }
