@@ -475,12 +475,8 @@ static st_status ros2_step(st_sim *s, double dt, st_error *err) {
         }
         if (!fail) {
             st_eval_at(s, y1, ev, b);
-            /* k2 = d - k1 with W d = F(y1) - 2 k1 + W k1, and W k1 = f0 up to
-             * the first solve's residual: a right-hand side of O(h) in the
-             * smooth components, so CG starts closer. */
-            for (size_t q = 0; q < n3; q++) b[q] += f0[q] - 2.0 * k1[q];
+            for (size_t q = 0; q < n3; q++) b[q] -= 2.0 * k1[q];
             if (pcg(s, w, gh, b, k2, hs, atol, maxit) < 0) fail = 1;
-            for (size_t q = 0; q < n3; q++) k2[q] -= k1[q];
         }
         if (!fail) {
             for (size_t q = 0; q < n3; q++) {

@@ -3,7 +3,8 @@
  *
  * Cases (each from a preset, or the caller's scene as the only case):
  *   events-off  preset "mechanics": the packed tissue of the 21-day fill with
- *               cell cycle, sloughing and membrane off, `hours` (2) h. There
+ *               cell cycle, sloughing and membrane off, `hours` (12; 2 with
+ *               quick) h. There
  *               are no events, so bs23/sdirk2 get an event step of 0.25 h that
  *               only bounds their sub-steps; euler's step is its dt.
  *   membrane    preset "mechanics-membrane": the same with the membrane
@@ -359,14 +360,19 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
     }
     json_t *v;
     int quick = options && json_is_true(json_object_get(options, "quick"));
-    double hours = 2, bias_hours = quick ? 3 : 12;
+    /* The events-off case runs 12 h by default (2 h with quick): over 2 h the
+     * adaptive methods pay mostly for the start-up after the release, and the
+     * comparison with euler depends on the span (docs/numerics.md, "Against
+     * the span"). The membrane case and a posted scene run 2 h. `hours` sets
+     * them all. */
+    double hours = 2, hours_off = quick ? 2 : 12, bias_hours = quick ? 3 : 12;
     int seeds = quick ? 4 : 8, bias = 1, repeats = quick ? 1 : 3;
     if (options && (v = json_object_get(options, "hours"))) {
         if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48) {
             st_error_set(err, ST_ERR_INVALID, "options.hours", "'options.hours' must be in (0, 48]");
             return NULL;
         }
-        hours = json_number_value(v);
+        hours = hours_off = json_number_value(v);
     }
     if (options && (v = json_object_get(options, "seeds"))) {
         if (!json_is_integer(v) || json_integer_value(v) < 2 || json_integer_value(v) > 100) {
@@ -419,7 +425,7 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
         json_decref(sc);
     } else {
         json_t *a = st_scene_preset("mechanics"), *b = st_scene_preset("mechanics-membrane");
-        if (want_off) rc = bench_case("events-off", a, hours, 0.25, quick, repeats, cases, err);
+        if (want_off) rc = bench_case("events-off", a, hours_off, 0.25, quick, repeats, cases, err);
         if (!rc && want_mem) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, repeats, cases, err);
         json_decref(a);
         json_decref(b);

@@ -152,7 +152,7 @@ static const preset PRESETS[] = {
      "{\"name\": \"runaway\", \"description\": \"The fill without sloughing and limits.max_cells = 400: stops with a max_cells error, state intact.\","
      " \"slough\": null, \"limits.max_cells\": 400, \"hours\": 200}"},
     {"mechanics", "dense-packing",
-     "{\"name\": \"mechanics\", \"description\": \"The events-off benchmark: the packed tissue with cell cycle, sloughing and membrane off, 2 h.\","
+     "{\"name\": \"mechanics\", \"description\": \"The events-off benchmark: the packed tissue with cell cycle, sloughing and membrane off, 2 h (bench numerics runs it 12 h).\","
      " \"cycle\": null, \"division\": null, \"slough\": null, \"membrane\": null, \"hours\": 2, \"stats.interval\": 0.25}"},
     {"mechanics-membrane", "mechanics",
      "{\"name\": \"mechanics-membrane\", \"description\": \"mechanics with the membrane projection on (jiggle 0, deterministic), 2 h.\","

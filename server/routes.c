@@ -58,7 +58,7 @@ static const sd_field F_BENCH[] = {
     {"scene", SD_T_STRING | SD_T_OBJECT, 0,
      "A preset name or scene object to benchmark as the only case; default: the events-off and membrane cases."},
     {"quick", SD_T_BOOL, 0, "Fewer settings (about a minute). Default: false."},
-    {"hours", SD_T_NUMBER, SD_F_POSITIVE, "Simulated span of the mechanics cases, h. Default: 2."},
+    {"hours", SD_T_NUMBER, SD_F_POSITIVE, "Simulated span of the mechanics cases, h, at most 48. Default: 12 for events-off, 2 for the membrane case and a posted scene; 2 with quick."},
     {"seeds", SD_T_INTEGER, SD_F_POSITIVE, "Seeds of the dt-bias study. Default: 8."},
     {"bias_hours", SD_T_NUMBER, SD_F_POSITIVE, "Protocol length of the dt-bias study, h. Default: 12."},
     {"bias", SD_T_BOOL, 0, "Run the dt-bias study of the headline statistic. Default: true."},
