@@ -53,7 +53,7 @@ int cli_bench_numerics(int argc, char **argv) {
         json_decref(r);
         return 1;
     }
-    if (cf) fprintf(cf, "case,method,dt,tol,wall_s,evals,accepted,rejected,rms,max,order,status,wall_min_s,wall_max_s\n");
+    if (cf) fprintf(cf, "case,method,dt,tol,wall_s,evals,accepted,rejected,rms,max,order,status,wall_min_s,wall_max_s,hours\n");
     size_t i, k;
     json_t *c, *row;
     json_array_foreach(json_object_get(r, "cases"), i, c) {
@@ -86,9 +86,9 @@ int cli_bench_numerics(int argc, char **argv) {
                 printf("\n");
             }
             if (cf)
-                fprintf(cf, "%s,%s,%.10g,%.3g,%.6g,%lld,%lld,%lld,%.6e,%.6e,%.4g,%s,%.6g,%.6g\n", cn, m, num(row, "dt"),
+                fprintf(cf, "%s,%s,%.10g,%.3g,%.6g,%lld,%lld,%lld,%.6e,%.6e,%.4g,%s,%.6g,%.6g,%g\n", cn, m, num(row, "dt"),
                         num(row, "tol"), num(row, "wall_s"), ev, ac, rj, num(row, "rms"), num(row, "max"),
-                        num(row, "order"), st, num(row, "wall_min_s"), num(row, "wall_max_s"));
+                        num(row, "order"), st, num(row, "wall_min_s"), num(row, "wall_max_s"), num(c, "hours"));
         }
         json_t *at = json_object_get(c, "at_rms_1e-4");
         if (!as_json) {

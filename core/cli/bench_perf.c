@@ -30,6 +30,11 @@
  * Thread scaling: base40 and base100 again with parallel.threads = 2 (or
  * --threads N): the threaded kernel, whose cells are the same for any thread
  * count >= 2 (not the bits of threads = 1); wall seconds and the speed-up.
+ * Those runs are separate child processes, minutes apart on a machine whose
+ * speed drifts; so when base100 and base100_tN both run, the two are also
+ * timed in this process taking turns, 8 rounds of 24 steps
+ * ("thread_scaling_interleaved": the ratio of the totals, the rounds'
+ * median and extremes).
  * Flatness (when base10 and base100 both run): the two again in this
  * process, taking turns in 12 rounds of ~0.5 s (2 short ones with --quick),
  * so that both see the same speed of a shared machine; "flatness" in the
@@ -120,8 +125,8 @@ static json_t *tile(json_t *snap, int k, double hours, int threads) {
 }
 
 /* A tiled base ready to time: sorted, warmed up (NULL on failure). */
-static st_sim *base_sim(json_t *snap, int k, double hours) {
-    json_t *t = tile(snap, k, hours, 1);
+static st_sim *base_sim(json_t *snap, int k, double hours, int threads) {
+    json_t *t = tile(snap, k, hours, threads);
     st_error e = {0};
     st_sim *s = t ? st_sim_from_snapshot(t, NULL, &e) : NULL;
     json_decref(t);
@@ -152,7 +157,7 @@ typedef struct {
 static int flatness(json_t *snap, int quick, flat_t *f) {
     const int rounds = quick ? 2 : 12, n10 = quick ? 300 : 2400, n100 = quick ? 4 : 24;
     double hours = (rounds * (double)n10 + 8) / 120.0 + 1;
-    st_sim *a = base_sim(snap, 1, hours), *b = a ? base_sim(snap, 10, hours) : NULL;
+    st_sim *a = base_sim(snap, 1, hours, 1), *b = a ? base_sim(snap, 10, hours, 1) : NULL;
     if (!a || !b) {
         st_sim_free(a);
         return -1;
@@ -179,6 +184,50 @@ static int flatness(json_t *snap, int quick, flat_t *f) {
     f->cs10 = c10 / w10;
     f->cs100 = c100 / w100;
     f->ratio = f->cs10 / f->cs100;
+    qsort(r, (size_t)rounds, sizeof r[0], cmp_dbl);
+    f->rmed = rounds % 2 ? r[rounds / 2] : 0.5 * (r[rounds / 2 - 1] + r[rounds / 2]);
+    f->rmin = r[0];
+    f->rmax = r[rounds - 1];
+    return 0;
+}
+
+/* Thread scaling, interleaved: base100 on one thread and on `threads`, in one
+ * process, taking turns in rounds of 24 steps (as the flatness, so that both
+ * see the same speed of the machine; the separate child runs of the cases
+ * can be minutes apart). Each round's ratio is the one-thread time over the
+ * threaded one. */
+typedef struct {
+    int rounds, threads, cells;
+    double speedup, rmed, rmin, rmax;
+} scal_t;
+
+static int scaling(json_t *snap, int quick, int threads, scal_t *f) {
+    const int rounds = quick ? 2 : 8, n = quick ? 4 : 24;
+    double hours = (rounds * (double)n + 8) / 120.0 + 1;
+    st_sim *a = base_sim(snap, 10, hours, 1), *b = a ? base_sim(snap, 10, hours, threads) : NULL;
+    if (!a || !b) {
+        st_sim_free(a);
+        return -1;
+    }
+    double r[64], w1 = 0, wn = 0;
+    st_error e = {0};
+    f->threads = threads;
+    f->cells = st_sim_ncells(a);
+    for (int q = 0; q < rounds; q++) {
+        double t0 = cli_now();
+        if (st_sim_step(a, n, NULL, &e)) break;
+        double t1 = cli_now();
+        if (st_sim_step(b, n, NULL, &e)) break;
+        double t2 = cli_now();
+        w1 += t1 - t0;
+        wn += t2 - t1;
+        r[q] = (t1 - t0) / (t2 - t1);
+        f->rounds = q + 1;
+    }
+    st_sim_free(a);
+    st_sim_free(b);
+    if (f->rounds < rounds) return cli_fail("bench perf: thread scaling", &e);
+    f->speedup = w1 / wn;
     qsort(r, (size_t)rounds, sizeof r[0], cmp_dbl);
     f->rmed = rounds % 2 ? r[rounds / 2] : 0.5 * (r[rounds / 2 - 1] + r[rounds / 2]);
     f->rmin = r[0];
@@ -352,6 +401,15 @@ int cli_bench_perf(int argc, char **argv) {
             return 1;
         }
     }
+    scal_t sc = {0};
+    int do_scal = on[3] && on[5] && threads > 1;
+    if (do_scal) {
+        if (!json) fprintf(stderr, "bench perf: thread scaling, base100 on 1 and %d threads interleaved...\n", threads);
+        if (scaling(snap, quick, threads, &sc)) {
+            json_decref(snap);
+            return 1;
+        }
+    }
     json_decref(snap);
     if (json) {
         json_t *cases = json_array();
@@ -379,6 +437,11 @@ int cli_bench_perf(int argc, char **argv) {
         }
         json_t *o = json_pack("{s:s, s:b, s:i, s:o, s:o}", "benchmark", "perf", "quick", quick, "threads", threads, "cases",
                               cases, "thread_scaling", scal);
+        if (do_scal)
+            json_object_set_new(o, "thread_scaling_interleaved",
+                                json_pack("{s:s, s:i, s:i, s:i, s:f, s:f, s:f, s:f}", "case", "base100", "cells", sc.cells,
+                                          "threads", sc.threads, "rounds", sc.rounds, "speedup", sc.speedup,
+                                          "speedup_median", sc.rmed, "speedup_min", sc.rmin, "speedup_max", sc.rmax));
         if (do_flat)
             json_object_set_new(o, "flatness",
                                 json_pack("{s:i, s:f, s:f, s:f, s:f, s:f, s:f}", "rounds", flat.rounds,
@@ -411,6 +474,10 @@ int cli_bench_perf(int argc, char **argv) {
             printf("%-8s %8d %10.2f %8.2f@%s %8.2f\n", a->name, b->cells, a->wall, b->wall, nn,
                    b->wall > 0 ? a->wall / b->wall : 0);
         }
+        if (do_scal)
+            printf("\nthread scaling, base100 (%d cells) on 1 and %d threads interleaved in %d rounds: %.2fx (rounds: "
+                   "median %.2fx, %.2f .. %.2f)\n",
+                   sc.cells, sc.threads, sc.rounds, sc.speedup, sc.rmed, sc.rmin, sc.rmax);
         if (do_flat)
             printf("\nflatness, base10 and base100 interleaved in %d rounds: %.3f and %.3f M cell-steps/s, cost per "
                    "cell-step %.3fx (rounds: median %.3fx, %.3f .. %.3f)\n",
