@@ -41,6 +41,11 @@ for q in runs[0].get("thread_scaling", []):
     w1 = statistics.median(r["thread_scaling"][runs[0]["thread_scaling"].index(q)]["wall_s_1"] for r in runs)
     wn = statistics.median(r["thread_scaling"][runs[0]["thread_scaling"].index(q)]["wall_s_n"] for r in runs)
     print(f"{q['case']}: threads 1 -> {q['threads']}: {w1:.2f} -> {wn:.2f} s wall, speed-up {w1/wn:.2f}x (medians)")
+ts = [r["thread_scaling_interleaved"] for r in runs if "thread_scaling_interleaved" in r]
+if ts:
+    print(f"base100: threads 1 -> {ts[0]['threads']} interleaved in one process ({ts[0]['rounds']} rounds a run): "
+          f"speed-up {statistics.median(t['speedup'] for t in ts):.2f}x (medians of the runs; rounds "
+          f"{min(t['speedup_min'] for t in ts):.2f} .. {max(t['speedup_max'] for t in ts):.2f})")
 if len(b) >= 2:
     print(f"cost per cell-step, largest base vs 10 x 10 (separate runs): {b[0]/b[-1]:.2f}x")
 fl = [r["flatness"] for r in runs if "flatness" in r]
