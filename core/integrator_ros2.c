@@ -381,7 +381,7 @@ static double pmul(int n, const ws_t *w, const double *r, double *z, double *rz)
         o[2] = P[2] * ri[0] + P[4] * ri[1] + P[5] * ri[2];
         d += ri[0] * o[0] + ri[1] * o[1] + ri[2] * o[2];
         double c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
-        if (!(c <= m)) m = c; /* also takes a NaN */
+        if (!(c <= m)) m = isfinite(c) ? c : INFINITY; /* a NaN too; nothing is above INFINITY */
     }
     *rz = d;
     return isfinite(m) ? sqrt(m) : INFINITY;
