@@ -143,11 +143,47 @@ static int cmp_dbl(const void *a, const void *b) {
     return (x > y) - (x < y);
 }
 
-/* Flatness, interleaved: base10 and base100 in one process, taking turns in
- * rounds of about half a second each, so that both see the same speed of a
- * shared machine (whose speed flips between modes within seconds, which
- * separate runs turn into tens of percent of spurious ratio). Each round's
- * ratio is base100's cost per cell-step over base10's. */
+/* Two sims in one process taking turns: a for na steps, then b for nb, for
+ * `rounds` rounds (at most 64), so that both see the same speed of a shared
+ * machine (whose speed flips between modes within seconds, which separate
+ * runs turn into tens of percent of spurious ratio). Per round: the wall
+ * seconds ta, tb and the cell-steps ca, cb. Frees both; -1 on failure. */
+static int take_turns(st_sim *a, int na, st_sim *b, int nb, int rounds, double *ta, double *tb, double *ca, double *cb,
+                      const char *what) {
+    st_error e = {0};
+    int q = 0;
+    for (; q < rounds; q++) {
+        ca[q] = (double)st_sim_ncells(a) * na;
+        cb[q] = (double)st_sim_ncells(b) * nb;
+        double t0 = cli_now();
+        if (st_sim_step(a, na, NULL, &e)) break;
+        double t1 = cli_now();
+        if (st_sim_step(b, nb, NULL, &e)) break;
+        ta[q] = t1 - t0;
+        tb[q] = cli_now() - t1;
+    }
+    st_sim_free(a);
+    st_sim_free(b);
+    return q < rounds ? cli_fail(what, &e) : 0;
+}
+
+/* Median and extremes of n values (sorts them). */
+static void round_stats(double *r, int n, double *med, double *lo, double *hi) {
+    qsort(r, (size_t)n, sizeof r[0], cmp_dbl);
+    *med = n % 2 ? r[n / 2] : 0.5 * (r[n / 2 - 1] + r[n / 2]);
+    *lo = r[0];
+    *hi = r[n - 1];
+}
+
+static double sum(const double *x, int n) {
+    double s = 0;
+    for (int q = 0; q < n; q++) s += x[q];
+    return s;
+}
+
+/* Flatness, interleaved: base10 and base100 taking turns in rounds of about
+ * half a second each. Each round's ratio is base100's cost per cell-step over
+ * base10's. */
 typedef struct {
     int rounds;
     double cs10, cs100;                   /* cell-steps per second, over all rounds */
@@ -162,40 +198,21 @@ static int flatness(json_t *snap, int quick, flat_t *f) {
         st_sim_free(a);
         return -1;
     }
-    double r[64], w10 = 0, w100 = 0, c10 = 0, c100 = 0;
-    st_error e = {0};
-    for (int q = 0; q < rounds; q++) {
-        double ca = (double)st_sim_ncells(a) * n10, cb = (double)st_sim_ncells(b) * n100;
-        double t0 = cli_now();
-        if (st_sim_step(a, n10, NULL, &e)) break;
-        double t1 = cli_now();
-        if (st_sim_step(b, n100, NULL, &e)) break;
-        double t2 = cli_now();
-        w10 += t1 - t0;
-        w100 += t2 - t1;
-        c10 += ca;
-        c100 += cb;
-        r[q] = ((t2 - t1) / cb) / ((t1 - t0) / ca);
-        f->rounds = q + 1;
-    }
-    st_sim_free(a);
-    st_sim_free(b);
-    if (f->rounds < rounds) return cli_fail("bench perf: flatness", &e);
-    f->cs10 = c10 / w10;
-    f->cs100 = c100 / w100;
+    double ta[64], tb[64], ca[64], cb[64], r[64];
+    if (take_turns(a, n10, b, n100, rounds, ta, tb, ca, cb, "bench perf: flatness")) return -1;
+    for (int q = 0; q < rounds; q++) r[q] = (tb[q] / cb[q]) / (ta[q] / ca[q]);
+    f->rounds = rounds;
+    f->cs10 = sum(ca, rounds) / sum(ta, rounds);
+    f->cs100 = sum(cb, rounds) / sum(tb, rounds);
     f->ratio = f->cs10 / f->cs100;
-    qsort(r, (size_t)rounds, sizeof r[0], cmp_dbl);
-    f->rmed = rounds % 2 ? r[rounds / 2] : 0.5 * (r[rounds / 2 - 1] + r[rounds / 2]);
-    f->rmin = r[0];
-    f->rmax = r[rounds - 1];
+    round_stats(r, rounds, &f->rmed, &f->rmin, &f->rmax);
     return 0;
 }
 
-/* Thread scaling, interleaved: base100 on one thread and on `threads`, in one
- * process, taking turns in rounds of 24 steps (as the flatness, so that both
- * see the same speed of the machine; the separate child runs of the cases
- * can be minutes apart). Each round's ratio is the one-thread time over the
- * threaded one. */
+/* Thread scaling, interleaved: base100 on one thread and on `threads`, taking
+ * turns in rounds of 24 steps (the separate child runs of the cases can be
+ * minutes apart). Each round's ratio is the one-thread time over the threaded
+ * one. */
 typedef struct {
     int rounds, threads, cells;
     double speedup, rmed, rmin, rmax;
@@ -209,29 +226,14 @@ static int scaling(json_t *snap, int quick, int threads, scal_t *f) {
         st_sim_free(a);
         return -1;
     }
-    double r[64], w1 = 0, wn = 0;
-    st_error e = {0};
+    double ta[64], tb[64], ca[64], cb[64], r[64];
     f->threads = threads;
     f->cells = st_sim_ncells(a);
-    for (int q = 0; q < rounds; q++) {
-        double t0 = cli_now();
-        if (st_sim_step(a, n, NULL, &e)) break;
-        double t1 = cli_now();
-        if (st_sim_step(b, n, NULL, &e)) break;
-        double t2 = cli_now();
-        w1 += t1 - t0;
-        wn += t2 - t1;
-        r[q] = (t1 - t0) / (t2 - t1);
-        f->rounds = q + 1;
-    }
-    st_sim_free(a);
-    st_sim_free(b);
-    if (f->rounds < rounds) return cli_fail("bench perf: thread scaling", &e);
-    f->speedup = w1 / wn;
-    qsort(r, (size_t)rounds, sizeof r[0], cmp_dbl);
-    f->rmed = rounds % 2 ? r[rounds / 2] : 0.5 * (r[rounds / 2 - 1] + r[rounds / 2]);
-    f->rmin = r[0];
-    f->rmax = r[rounds - 1];
+    if (take_turns(a, n, b, n, rounds, ta, tb, ca, cb, "bench perf: thread scaling")) return -1;
+    for (int q = 0; q < rounds; q++) r[q] = ta[q] / tb[q];
+    f->rounds = rounds;
+    f->speedup = sum(ta, rounds) / sum(tb, rounds);
+    round_stats(r, rounds, &f->rmed, &f->rmin, &f->rmax);
     return 0;
 }
 
