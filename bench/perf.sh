@@ -55,5 +55,6 @@ if fl:
           f"{rat:.3f}x (medians of the runs; rounds {min(f['ratio_min'] for f in fl):.3f} .. {max(f['ratio_max'] for f in fl):.3f}); "
           f"{statistics.median(f['base10_cell_steps_per_s'] for f in fl)/1e6:.2f} and "
           f"{statistics.median(f['base100_cell_steps_per_s'] for f in fl)/1e6:.2f} M cell-steps/s "
-          f"(flat within 20%: {'yes' if rat <= 1.2 else 'no'})")
+          f"(flat within 20%: {'yes' if rat <= 1.2 else 'no'}); best round over best round "
+          f"{statistics.median(f.get('ratio_of_best_rounds', float('nan')) for f in fl):.3f}x")
 PY

@@ -41,6 +41,7 @@
  * JSON: both rates, the ratio of the totals and the rounds' median and
  * extremes. */
 #include <malloc.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -188,6 +189,7 @@ typedef struct {
     int rounds;
     double cs10, cs100;                   /* cell-steps per second, over all rounds */
     double ratio, rmed, rmin, rmax;       /* of the totals; the rounds' median, extremes */
+    double rbest;                         /* best round of base100 over best round of base10 (cost per cell-step) */
 } flat_t;
 
 static int flatness(json_t *snap, int quick, flat_t *f) {
@@ -200,7 +202,13 @@ static int flatness(json_t *snap, int quick, flat_t *f) {
     }
     double ta[64], tb[64], ca[64], cb[64], r[64];
     if (take_turns(a, n10, b, n100, rounds, ta, tb, ca, cb, "bench perf: flatness")) return -1;
-    for (int q = 0; q < rounds; q++) r[q] = (tb[q] / cb[q]) / (ta[q] / ca[q]);
+    double ba = INFINITY, bb = INFINITY;
+    for (int q = 0; q < rounds; q++) {
+        r[q] = (tb[q] / cb[q]) / (ta[q] / ca[q]);
+        ba = fmin(ba, ta[q] / ca[q]);
+        bb = fmin(bb, tb[q] / cb[q]);
+    }
+    f->rbest = bb / ba;
     f->rounds = rounds;
     f->cs10 = sum(ca, rounds) / sum(ta, rounds);
     f->cs100 = sum(cb, rounds) / sum(tb, rounds);
@@ -446,10 +454,10 @@ int cli_bench_perf(int argc, char **argv) {
                                           "speedup_median", sc.rmed, "speedup_min", sc.rmin, "speedup_max", sc.rmax));
         if (do_flat)
             json_object_set_new(o, "flatness",
-                                json_pack("{s:i, s:f, s:f, s:f, s:f, s:f, s:f}", "rounds", flat.rounds,
+                                json_pack("{s:i, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "rounds", flat.rounds,
                                           "base10_cell_steps_per_s", flat.cs10, "base100_cell_steps_per_s", flat.cs100,
                                           "ratio", flat.ratio, "ratio_median", flat.rmed, "ratio_min", flat.rmin,
-                                          "ratio_max", flat.rmax));
+                                          "ratio_max", flat.rmax, "ratio_of_best_rounds", flat.rbest));
         char *txt = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(6));
         printf("%s\n", txt);
         free(txt);
@@ -482,8 +490,8 @@ int cli_bench_perf(int argc, char **argv) {
                    sc.cells, sc.threads, sc.rounds, sc.speedup, sc.rmed, sc.rmin, sc.rmax);
         if (do_flat)
             printf("\nflatness, base10 and base100 interleaved in %d rounds: %.3f and %.3f M cell-steps/s, cost per "
-                   "cell-step %.3fx (rounds: median %.3fx, %.3f .. %.3f)\n",
-                   flat.rounds, flat.cs10 / 1e6, flat.cs100 / 1e6, flat.ratio, flat.rmed, flat.rmin, flat.rmax);
+                   "cell-step %.3fx (rounds: median %.3fx, %.3f .. %.3f; best round over best round %.3fx)\n",
+                   flat.rounds, flat.cs10 / 1e6, flat.cs100 / 1e6, flat.ratio, flat.rmed, flat.rmin, flat.rmax, flat.rbest);
     }
     return 0;
 }
