@@ -353,60 +353,66 @@ static st_status bench_bias(int seeds, double hours, json_t **out, st_error *err
     return ST_OK;
 }
 
-json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err) {
-    if (options && !json_is_object(options)) {
-        st_error_set(err, ST_ERR_INVALID, "options", "bench numerics: 'options' must be an object");
-        return NULL;
-    }
+typedef struct {
+    int quick, seeds, bias, repeats, want_off, want_mem;
+    double hours, hours_off, bias_hours;
+} bn_opts;
+
+/* The options of st_bench_numerics, checked and with their defaults. */
+static st_status parse_options(const json_t *options, bn_opts *o, st_error *err) {
+    if (options && !json_is_object(options))
+        return st_error_set(err, ST_ERR_INVALID, "options", "bench numerics: 'options' must be an object");
     json_t *v;
     int quick = options && json_is_true(json_object_get(options, "quick"));
-    /* The events-off case runs 12 h by default (2 h with quick): over 2 h the
-     * adaptive methods pay mostly for the start-up after the release, and the
-     * comparison with euler depends on the span (docs/numerics.md, "Against
-     * the span"). The membrane case and a posted scene run 2 h. `hours` sets
-     * them all. */
-    double hours = 2, hours_off = quick ? 2 : 12, bias_hours = quick ? 3 : 12;
-    int seeds = quick ? 4 : 8, bias = 1, repeats = quick ? 1 : 3;
+    /* The events-off case runs 12 h by default (2 h with quick): the
+     * comparison with euler depends on the span, and 2 h is where euler looks
+     * best (docs/numerics.md, "Against the span"). The membrane case and a
+     * posted scene run 2 h. `hours` sets them all. */
+    *o = (bn_opts){.quick = quick, .seeds = quick ? 4 : 8, .bias = 1, .repeats = quick ? 1 : 3, .want_off = 1,
+                   .want_mem = 1, .hours = 2, .hours_off = quick ? 2 : 12, .bias_hours = quick ? 3 : 12};
     if (options && (v = json_object_get(options, "hours"))) {
-        if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48) {
-            st_error_set(err, ST_ERR_INVALID, "options.hours", "'options.hours' must be in (0, 48]");
-            return NULL;
-        }
-        hours = hours_off = json_number_value(v);
+        if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48)
+            return st_error_set(err, ST_ERR_INVALID, "options.hours", "'hours' must be in (0, 48]");
+        o->hours = o->hours_off = json_number_value(v);
     }
     if (options && (v = json_object_get(options, "seeds"))) {
-        if (!json_is_integer(v) || json_integer_value(v) < 2 || json_integer_value(v) > 100) {
-            st_error_set(err, ST_ERR_INVALID, "options.seeds", "'options.seeds' must be an integer in [2, 100]");
-            return NULL;
-        }
-        seeds = (int)json_integer_value(v);
+        if (!json_is_integer(v) || json_integer_value(v) < 2 || json_integer_value(v) > 100)
+            return st_error_set(err, ST_ERR_INVALID, "options.seeds", "'seeds' must be an integer in [2, 100]");
+        o->seeds = (int)json_integer_value(v);
     }
     if (options && (v = json_object_get(options, "repeats"))) {
-        if (!json_is_integer(v) || json_integer_value(v) < 1 || json_integer_value(v) > 16) {
-            st_error_set(err, ST_ERR_INVALID, "options.repeats", "'options.repeats' must be an integer in [1, 16]");
-            return NULL;
-        }
-        repeats = (int)json_integer_value(v);
+        if (!json_is_integer(v) || json_integer_value(v) < 1 || json_integer_value(v) > 16)
+            return st_error_set(err, ST_ERR_INVALID, "options.repeats", "'repeats' must be an integer in [1, 16]");
+        o->repeats = (int)json_integer_value(v);
     }
     if (options && (v = json_object_get(options, "bias_hours"))) {
-        if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48) {
-            st_error_set(err, ST_ERR_INVALID, "options.bias_hours", "'options.bias_hours' must be in (0, 48]");
-            return NULL;
-        }
-        bias_hours = json_number_value(v);
+        if (!json_is_number(v) || !(json_number_value(v) > 0) || json_number_value(v) > 48)
+            return st_error_set(err, ST_ERR_INVALID, "options.bias_hours", "'bias_hours' must be in (0, 48]");
+        o->bias_hours = json_number_value(v);
     }
-    int want_off = 1, want_mem = 1;
     if (options && (v = json_object_get(options, "case"))) {
         const char *c = json_is_string(v) ? json_string_value(v) : "";
-        want_off = !strcmp(c, "events-off") || !strcmp(c, "both");
-        want_mem = !strcmp(c, "membrane") || !strcmp(c, "both");
-        if (!want_off && !want_mem) {
-            st_error_set(err, ST_ERR_INVALID, "options.case", "'options.case' must be \"events-off\", \"membrane\" or \"both\"");
-            return NULL;
-        }
+        o->want_off = !strcmp(c, "events-off") || !strcmp(c, "both");
+        o->want_mem = !strcmp(c, "membrane") || !strcmp(c, "both");
+        if (!o->want_off && !o->want_mem)
+            return st_error_set(err, ST_ERR_INVALID, "options.case",
+                                "'case' must be \"events-off\", \"membrane\" or \"both\"");
     }
-    if (options && (v = json_object_get(options, "bias"))) bias = json_is_true(v);
-    if (scene_or_null) bias = options && json_is_true(json_object_get(options, "bias"));
+    if (options && (v = json_object_get(options, "bias"))) o->bias = json_is_true(v);
+    return ST_OK;
+}
+
+st_status st_bench_numerics_check(const json_t *options, st_error *err) {
+    bn_opts o;
+    return parse_options(options, &o, err);
+}
+
+json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err) {
+    bn_opts o;
+    if (parse_options(options, &o, err)) return NULL;
+    int quick = o.quick, seeds = o.seeds, repeats = o.repeats, want_off = o.want_off, want_mem = o.want_mem;
+    double hours = o.hours, hours_off = o.hours_off, bias_hours = o.bias_hours;
+    int bias = scene_or_null ? options && json_is_true(json_object_get(options, "bias")) : o.bias;
 
     json_t *cases = json_array();
     st_status rc = ST_OK;

@@ -61,19 +61,16 @@ void sd_h_bench_create(sd_req *r) {
     json_t *scene = json_object_get(r->body, "scene");
     json_t *opts = json_object();
     const char *keys[] = {"quick", "hours", "seeds", "bias_hours", "bias", "case", "repeats"};
-    const char *cs = json_string_value(json_object_get(r->body, "case"));
-    if (cs && strcmp(cs, "events-off") && strcmp(cs, "membrane") && strcmp(cs, "both")) {
-        sd_reply_error(r, "bad_field", "case", "'case' must be \"events-off\", \"membrane\" or \"both\"");
-        return;
-    }
-    json_t *rp = json_object_get(r->body, "repeats");
-    if (rp && json_integer_value(rp) > 16) {
-        sd_reply_error(r, "bad_field", "repeats", "'repeats' must be an integer in [1, 16]");
-        return;
-    }
     for (size_t k = 0; k < sizeof keys / sizeof *keys; k++) {
         json_t *v = json_object_get(r->body, keys[k]);
         if (v) json_object_set(opts, keys[k], v);
+    }
+    st_error oerr = {0};
+    if (st_bench_numerics_check(opts, &oerr)) { /* the core's ranges, before any thread starts */
+        const char *f = strncmp(oerr.field, "options.", 8) ? oerr.field : oerr.field + 8;
+        json_decref(opts);
+        sd_reply_error(r, "bad_field", f, "%s", oerr.message);
+        return;
     }
     json_t *resolved = NULL;
     if (scene) {

@@ -158,10 +158,15 @@ json_t *st_snapshot_tile(json_t *snapshot, int k, int dephase, st_error *err);
  * integrator over a range of dt / tolerances against a tight reference, on the
  * events-off and the membrane cases (or, when scene_or_null is a preset name
  * or scene object, on that scene alone), plus the dt bias of the headline
- * statistic. options (may be NULL): {"quick": bool, "hours": 2, "seeds": 8,
- * "bias_hours": 12, "bias": bool}. Takes seconds to minutes (quick: ~1 min);
- * returns a new JSON report or NULL with *err set. */
+ * statistic. options (may be NULL): {"quick": bool, "hours": (0, 48] (12 for
+ * events-off, 2 for the membrane case and a scene; 2 with quick), "case":
+ * "events-off" | "membrane" | "both", "repeats": 1..16, "seeds": 2..100,
+ * "bias_hours": (0, 48], "bias": bool}. Takes seconds to minutes (quick: ~1
+ * min); returns a new JSON report or NULL with *err set (err->field names the
+ * option as "options.<key>"). */
 json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err);
+/* The same options checked without running anything: ST_OK or *err set. */
+st_status st_bench_numerics_check(const json_t *options, st_error *err);
 
 #ifdef __cplusplus
 }

@@ -361,6 +361,8 @@ class TestBenchNumerics(Base):
         self.raw_error("POST", "/bench/numerics", json.dumps({"case": "events"}), 400, "bad_field", "case")
         self.raw_error("POST", "/bench/numerics", json.dumps({"repeats": 17}), 400, "bad_field", "repeats")
         self.raw_error("POST", "/bench/numerics", json.dumps({"repeats": 0}), 400, "bad_field", "repeats")
+        self.raw_error("POST", "/bench/numerics", json.dumps({"hours": 49}), 400, "bad_field", "hours")
+        self.raw_error("POST", "/bench/numerics", json.dumps({"seeds": 101}), 400, "bad_field", "seeds")
         self.raw_error("GET", "/bench/numerics/b999", None, 404, "unknown_bench")
 
 
