@@ -675,7 +675,10 @@ static plist plist_at(double *buf, long K, int *rb) {
     return L;
 }
 
-static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
+/* The serial kernel's blocks over rows r0 .. r1 - 1, into f; adds to the
+ * pair, clamp and d = 0 counts. */
+static void rows_serial(st_sim *s, const double *restrict pos, double *restrict f, const lawp *P, int r0, int r1,
+                        long *npairs, long *clamps, long *zero) {
     if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
     st_nlist *nl = &s->nl;
     const long K = nl->kcap;
@@ -683,31 +686,47 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
     const int *restrict start = nl->start, *restrict nbr = nl->nbr;
     const int *restrict sib = s->sib;
-    const int n = s->n;
-    lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
-    long npairs = 0, clamps = 0, zero = 0;
-    for (int i0 = 0; i0 < n; i0 += ST_SER_BLOCK) {
-        int i1 = i0 + ST_SER_BLOCK < n ? i0 + ST_SER_BLOCK : n;
-        pack(pos, start, nl->stop, nbr, sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K);
+    for (int i0 = r0; i0 < r1; i0 += ST_SER_BLOCK) {
+        int i1 = i0 + ST_SER_BLOCK < r1 ? i0 + ST_SER_BLOCK : r1;
+        pack(pos, start, nl->stop, nbr, sib, i0, i1, P, &R, &A, nl->kbuf + 8 * K, K);
         long nr = rbr[i1 - i0], na = rba[i1 - i0];
-        npairs += nr + na;
-        if (P.rep) {
-            clamps += law_rep(nr, R.x, R.y, R.z, &P, &zero);
+        *npairs += nr + na;
+        if (P->rep) {
+            *clamps += law_rep(nr, R.x, R.y, R.z, P, zero);
             scatter_packed(&R, i0, i1 - i0, f, 0);
         } else
-            for (long q = 0; q < nr; q++) zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
-        if (P.adh) {
-            law_adh(na, A.x, A.y, A.z, &P);
+            for (long q = 0; q < nr; q++) *zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
+        if (P->adh) {
+            law_adh(na, A.x, A.y, A.z, P);
             scatter_packed(&A, i0, i1 - i0, f, 0);
         }
     }
+}
+
+static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
+    const int n = s->n;
+    lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
+    long npairs = 0, clamps = 0, zero = 0;
+    rows_serial(s, pos, f, &P, 0, n, &npairs, &clamps, &zero);
     /* Dividing pairs, with their rest length, after everything else; pair()
      * counts them. */
     c->npairs = npairs;
     c->clamps = clamps;
     c->zero = zero;
     for (int i = 0; i < n; i++)
-        if (sib[i] > i) pair(s, pos, f, i, sib[i], c, 0);
+        if (s->sib[i] > i) pair(s, pos, f, i, s->sib[i], c, 0);
+}
+
+/* For bench/cache_probe.c: the serial kernel over rows r0 .. r1 - 1 alone,
+ * added into f (dividing pairs left out); the Verlet list must be valid at
+ * pos (st_rhs has just run there). Returns the pairs in range. */
+long st_pairs_rows(st_sim *s, const double *pos, double *f, int r0, int r1) {
+    pctx c;
+    ctx_init(s, &c);
+    lawp P = {c.w, c.d, c.rc2, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper, c.tab};
+    long npairs = 0, clamps = 0, zero = 0;
+    rows_serial(s, pos, f, &P, r0, r1, &npairs, &clamps, &zero);
+    return npairs;
 }
 
 /* The pairs closer than 1 CD, for the implicit integrators' Jacobians

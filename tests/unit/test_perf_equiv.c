@@ -202,6 +202,26 @@ static void check_equivalence(st_sim *s, const char *what) {
     free(cnt_s);
     ref_pairs(s, pos, R, M);
 
+    /* 3c. The kernel over a range of rows (st_pairs_rows, bench/cache_probe.c):
+     * two ranges split at a block boundary give the bits and the pairs of the
+     * whole, which are the list's pairs but the dividing ones. */
+    {
+        force_rebuild(s);
+        opt_pairs(s, pos, G); /* the list, valid at pos */
+        long all = s->npairs;
+        int ndiv = 0, k = (n / 2) / ST_SER_BLOCK * ST_SER_BLOCK;
+        for (int i = 0; i < n; i++) ndiv += s->sib[i] > i;
+        memset(G, 0, sizeof(double) * 3 * (size_t)n);
+        memset(R, 0, sizeof(double) * 3 * (size_t)n);
+        long whole = st_pairs_rows(s, pos, G, 0, n);
+        long parts = st_pairs_rows(s, pos, R, 0, k) + st_pairs_rows(s, pos, R, k, n);
+        CHECK(same_bits(G, R, 3 * n) && whole == parts && whole <= all && whole >= all - ndiv && whole > 5 * n,
+              "%s: the kernel over rows 0..%d and %d..%d: the bits and the %ld pairs of all rows (%ld with %d "
+              "dividing)",
+              what, k, k, n, whole, all, ndiv);
+    }
+    ref_pairs(s, pos, R, M);
+
     /* 4. A list built at other (trial) positions, still valid or not. */
     double *trial = malloc(sizeof(double) * 3 * (size_t)n);
     unsigned long long st = 99;
