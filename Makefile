@@ -18,7 +18,7 @@ UNIT_SRC   := $(sort $(wildcard tests/unit/*.c))
 UNIT_BIN   := $(UNIT_SRC:tests/unit/%.c=$(B)/tests/%)
 
 .PHONY: all deps test test-unit test-api test-web run bench check clean
-all: deps $(B)/stratum $(if $(SRV_SRC),$(B)/stratumd)
+all: deps $(B)/stratum $(if $(SRV_SRC),$(B)/stratumd) $(B)/bench/cache_probe
 
 deps:
 	@scripts/deps.sh build
@@ -35,6 +35,10 @@ $(B)/stratum: $(CLI_OBJ) $(B)/libstratum.a
 
 $(B)/stratumd: $(SRV_OBJ) $(B)/libstratum.a
 	$(CC) $(CFLAGS) -o $@ $^ $(LDLIBS_SRV) $(LDLIBS_CORE)
+
+$(B)/bench/cache_probe: bench/cache_probe.c $(wildcard include/stratum/*.h core/*.h) $(B)/libstratum.a
+	@mkdir -p $(dir $@)
+	$(CC) $(CPPFLAGS) $(CFLAGS) -o $@ $< $(B)/libstratum.a $(LDLIBS_CORE)
 
 $(B)/tests/%: tests/unit/%.c $(wildcard tests/unit/*.h) $(B)/libstratum.a
 	@mkdir -p $(dir $@)
