@@ -200,7 +200,6 @@ static void check_equivalence(st_sim *s, const char *what) {
     CHECK(same_list, "%s: scalar and vector list scan: the same list (%ld entries)", what, len_s);
     free(rows_s);
     free(cnt_s);
-    ref_pairs(s, pos, R, M);
 
     /* 3c. The kernel over a range of rows (st_pairs_rows, bench/cache_probe.c):
      * two ranges split at a block boundary give the bits and the pairs of the
@@ -220,7 +219,7 @@ static void check_equivalence(st_sim *s, const char *what) {
               "dividing)",
               what, k, k, n, whole, all, ndiv);
     }
-    ref_pairs(s, pos, R, M);
+    ref_pairs(s, pos, R, M); /* R again the reference, for what follows */
 
     /* 4. A list built at other (trial) positions, still valid or not. */
     double *trial = malloc(sizeof(double) * 3 * (size_t)n);
