@@ -97,7 +97,11 @@ int main(int argc, char **argv) {
     if (rounds < 1 || rounds > 64) rounds = 9;
     json_error_t je;
     json_t *snap = json_load_file(argv[1], 0, &je);
-    st_sim *a = snap ? base(snap, 1) : NULL, *b = a ? base(snap, 10) : NULL;
+    if (!snap) {
+        fprintf(stderr, "cache_probe: %s: %s\n", argv[1], je.text);
+        return 1;
+    }
+    st_sim *a = base(snap, 1), *b = a ? base(snap, 10) : NULL;
     json_decref(snap);
     junk = calloc((size_t)JUNK, 1);
     double *fa = a ? calloc(3 * (size_t)a->n, sizeof(double)) : NULL;
@@ -128,7 +132,7 @@ int main(int argc, char **argv) {
             double tc = 0;
             for (int k = 0; k < COLD; k++) {
                 if (m == L2COLD) flush((long)2 << 20, 64);
-                else if (m == TLBCOLD) flush((long)8192 * 4096, 4096 + 64); /* one line per page, 8192 pages */
+                else if (m == TLBCOLD) flush((long)8192 * (4096 + 64), 4096 + 64); /* a line in each of 8192 pages */
                 else flush(JUNK, 64);
                 if (m == COLD_LIST) {
                     touch(nl->nbr, 4 * nl->len);
