@@ -21,6 +21,13 @@
  *                     arrays (more pairs per row than base10: a subset of a
  *                     half list, so compare per pair);
  *   rows              1 360 consecutive rows of base100, 200 times;
+ *   rows x4, x16      4 or 16 different runs of 1 360 consecutive rows of
+ *                     base100, in turn, 200 / 4 or 200 / 16 times: data that
+ *                     stay in L2 or L3 (0.6 or 2.5 MB of list) but more
+ *                     distinct rows than the branch predictor holds. Against
+ *                     "L2 cold" (base10's data from L3, its rows the same
+ *                     every time): what base10 gains from its row lengths
+ *                     repeating step after step (the loop exits predicted);
  *   base100           all its rows.
  * docs/performance.md, *Seventh pass*, has readings and what they mean.
  *
@@ -84,9 +91,10 @@ static double median(double *v, int n) {
 }
 
 enum { REPS = 200, COLD = 50, MAXRUN = 4096 };
-enum { WARM, L2COLD, TLBCOLD, COLD0, COLD_LIST, COLD_POS, COLD_F, WINDOW, ROWS, BIG, NF };
+enum { WARM, L2COLD, TLBCOLD, COLD0, COLD_LIST, COLD_POS, COLD_F, WINDOW, ROWS, ROWS4, ROWS16, BIG, NF };
 static const char *name[NF] = {"base10",         "L2 cold",          "TLB cold", "cold", "cold, list warm",
-                               "cold, pos warm", "cold, forces warm", "window",   "rows", "base100"};
+                               "cold, pos warm", "cold, forces warm", "window",   "rows", "rows x4",
+                               "rows x16",       "base100"};
 
 int main(int argc, char **argv) {
     if (argc < 2) {
@@ -157,11 +165,23 @@ int main(int argc, char **argv) {
         t0 = now();
         for (int k = 0; k < REPS; k++) pairs[ROWS] = st_pairs_rows(b, b->pos, fb, c0, c1);
         t[ROWS][q] = (now() - t0) / REPS;
+        for (int m = ROWS4; m <= ROWS16; m++) {
+            const int kr = m == ROWS4 ? 4 : 16;
+            t0 = now();
+            for (int k = 0; k < REPS / kr; k++) {
+                pairs[m] = 0;
+                for (int r = 0; r < kr; r++) {
+                    const int s0 = b->n / 8 + r * (c1 - c0);
+                    pairs[m] += st_pairs_rows(b, b->pos, fb, s0, s0 + (c1 - c0));
+                }
+            }
+            t[m][q] = (now() - t0) / (REPS / kr);
+        }
         t0 = now();
         for (int k = 0; k < 2; k++) pairs[BIG] = st_pairs_rows(b, b->pos, fb, 0, b->n);
         t[BIG][q] = (now() - t0) / 2;
     }
-    for (int f = 0; f < NF; f++) rowsn[f] = f == WINDOW ? nwin : f == ROWS ? c1 - c0 : f == BIG ? b->n : a->n;
+    for (int f = 0; f < NF; f++) rowsn[f] = f == WINDOW ? nwin : f == ROWS ? c1 - c0 : f == ROWS4 ? 4 * (c1 - c0) : f == ROWS16 ? 16 * (c1 - c0) : f == BIG ? b->n : a->n;
     printf("cache_probe: the pair kernel, medians of %d rounds (base10 %d cells, base100 %d; the window %d cells in %d "
            "runs)\n",
            rounds, a->n, b->n, nwin, nrun);

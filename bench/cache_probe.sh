@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # What the small tissue's lower cost per cell is made of (docs/performance.md,
-# *Seventh pass*): the pair kernel on base10 warm and after its data were
-# pushed out of the caches, on a window and a run of base100's rows, and on
-# all of base100, in one process. Runs the probe RUNS times.
+# *Seventh* and *Eighth pass*): the pair kernel on base10 warm and after its
+# data were pushed out of the caches, on a window, a run and 4 or 16 runs of
+# base100's rows, and on all of base100, in one process. Runs the probe RUNS
+# times.
 #   bench/cache_probe.sh [RUNS] [SNAPSHOT]
 set -eu
 cd "$(dirname "$0")/.."
