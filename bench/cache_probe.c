@@ -22,14 +22,16 @@
  *                     half list, so compare per pair);
  *   rows              1 360 consecutive rows of base100, 200 times;
  *   rows x4, x16      4 or 16 different runs of 1 360 consecutive rows of
- *                     base100, in turn, 200 / 4 or 200 / 16 times: data that
- *                     stay in L2 or L3 (0.6 or 2.5 MB of list) but more
- *                     distinct rows than the branch predictor holds. Against
- *                     "L2 cold" (base10's data from L3, its rows the same
- *                     every time): what base10 gains from its row lengths
- *                     repeating step after step (the loop exits predicted);
+ *                     base100, in turn, 200 / 4 or 200 / 16 times: data from
+ *                     L2 and L3 (0.6 or 2.5 MB of list, ~1.3 or ~5 MB in
+ *                     all) but more distinct rows than the branch predictor
+ *                     holds. Against "L2 cold" (base10's data from L3, its
+ *                     rows the same every time): what base10 gains from its
+ *                     row lengths repeating step after step (the loop exits
+ *                     predicted);
  *   base100           all its rows.
- * docs/performance.md, *Seventh pass*, has readings and what they mean.
+ * docs/performance.md, *Seventh* and *Eighth pass*, has readings and what
+ * they mean.
  *
  *   build/bench/cache_probe SNAPSHOT [ROUNDS]
  * SNAPSHOT: a filled 10 x 10 tissue (stratum run paper-fill --snapshot-out F). */
@@ -181,7 +183,13 @@ int main(int argc, char **argv) {
         for (int k = 0; k < 2; k++) pairs[BIG] = st_pairs_rows(b, b->pos, fb, 0, b->n);
         t[BIG][q] = (now() - t0) / 2;
     }
-    for (int f = 0; f < NF; f++) rowsn[f] = f == WINDOW ? nwin : f == ROWS ? c1 - c0 : f == ROWS4 ? 4 * (c1 - c0) : f == ROWS16 ? 16 * (c1 - c0) : f == BIG ? b->n : a->n;
+    for (int f = 0; f < NF; f++)
+        rowsn[f] = f == WINDOW   ? nwin
+                   : f == ROWS   ? c1 - c0
+                   : f == ROWS4  ? 4 * (c1 - c0)
+                   : f == ROWS16 ? 16 * (c1 - c0)
+                   : f == BIG    ? b->n
+                                 : a->n;
     printf("cache_probe: the pair kernel, medians of %d rounds (base10 %d cells, base100 %d; the window %d cells in %d "
            "runs)\n",
            rounds, a->n, b->n, nwin, nrun);
