@@ -703,6 +703,14 @@ static void rows_serial(st_sim *s, const double *restrict pos, double *restrict 
     }
 }
 
+/* Any cell i0 + k of the m whose sibling comes after it (a dividing pair
+ * starts there)? Vectorised: the dividing pairs are few. */
+ST_CLONES static int any_pair_from(const int *restrict sib, int i0, int m) {
+    int any = 0;
+    for (int k = 0; k < m; k++) any |= sib[k] > i0 + k;
+    return any;
+}
+
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     const int n = s->n;
     lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
@@ -713,8 +721,13 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     c->npairs = npairs;
     c->clamps = clamps;
     c->zero = zero;
-    for (int i = 0; i < n; i++)
-        if (s->sib[i] > i) pair(s, pos, f, i, s->sib[i], c, 0);
+    const int ch = st_scan_chunk(s);
+    for (int c0 = 0; c0 < n; c0 += ch) {
+        int c1 = n - c0 < ch ? n : c0 + ch;
+        if (!any_pair_from(s->sib + c0, c0, c1 - c0)) continue; /* the common case: no pair starts in this chunk */
+        for (int i = c0; i < c1; i++)
+            if (s->sib[i] > i) pair(s, pos, f, i, s->sib[i], c, 0);
+    }
 }
 
 /* For bench/cache_probe.c: the serial kernel over rows r0 .. r1 - 1 alone,
@@ -924,22 +937,27 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
 
 static void membrane_forces(const st_sim *s, const double *pos, double *f) {
     const st_params *p = s->P;
-    for (int i = 0; i < s->n; i++) {
-        if (!s->attached[i]) continue;
-        double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
-        if (a == 0) continue;
-        const double *r = pos + 3 * i;
-        if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-            double v[3], da = st_anchor_vector(s, r, i, v);
-            if (da <= 0 || da >= p->detach) continue;
-            double g = -a * st_adhesion_f(2.0 * da, p->gamma) / da;
-            f[3 * i] += g * v[0];
-            f[3 * i + 1] += g * v[1];
-            f[3 * i + 2] += g * v[2];
-        } else {
-            double z = r[2];
-            if (z <= 0 || z >= p->detach) continue;
-            f[3 * i + 2] += a * st_adhesion_f(2.0 * z, p->gamma);
+    const int n = s->n, ch = st_scan_chunk(s);
+    for (int c0 = 0; c0 < n; c0 += ch) {
+        int c1 = n - c0 < ch ? n : c0 + ch;
+        if (!st_any_set(s->attached + c0, c1 - c0)) continue; /* no attached cell in this chunk */
+        for (int i = c0; i < c1; i++) {
+            if (!s->attached[i]) continue;
+            double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
+            if (a == 0) continue;
+            const double *r = pos + 3 * i;
+            if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
+                double v[3], da = st_anchor_vector(s, r, i, v);
+                if (da <= 0 || da >= p->detach) continue;
+                double g = -a * st_adhesion_f(2.0 * da, p->gamma) / da;
+                f[3 * i] += g * v[0];
+                f[3 * i + 1] += g * v[1];
+                f[3 * i + 2] += g * v[2];
+            } else {
+                double z = r[2];
+                if (z <= 0 || z >= p->detach) continue;
+                f[3 * i + 2] += a * st_adhesion_f(2.0 * z, p->gamma);
+            }
         }
     }
 }
@@ -947,25 +965,30 @@ static void membrane_forces(const st_sim *s, const double *pos, double *f) {
 static void rotational_forces(const st_sim *s, const double *pos, double *f) {
     const st_params *p = s->P;
     double w = p->width, dp = p->depth;
-    for (int i = 0; i < s->n; i++) {
-        int j = s->sib[i];
-        if (j < 0 || s->type[i] != 1) continue; /* i is the daughter D, j the parent P */
-        double vx = pos[3 * i] - pos[3 * j], vy = pos[3 * i + 1] - pos[3 * j + 1], vz = pos[3 * i + 2] - pos[3 * j + 2];
-        vx = st_min_image(vx, w, 1.0 / w);
-        vy = st_min_image(vy, dp, 1.0 / dp);
-        double v2 = vx * vx + vy * vy + vz * vz;
-        if (!(v2 > 0)) continue;
-        double cz = vz / sqrt(v2);
-        if (cz > 1) cz = 1;
-        if (cz < -1) cz = -1;
-        double phi = acos(cz);
-        double nx = -vx * vz, ny = -vy * vz, nz = v2 - vz * vz;
-        double nn = sqrt(nx * nx + ny * ny + nz * nz);
-        if (!(nn > 0)) continue;
-        double g = p->k_phi * phi / nn;
-        f[3 * i] += g * nx;
-        f[3 * i + 1] += g * ny;
-        f[3 * i + 2] += g * nz;
+    const int n = s->n, ch = st_scan_chunk(s);
+    for (int c0 = 0; c0 < n; c0 += ch) {
+        int c1 = n - c0 < ch ? n : c0 + ch;
+        if (!st_any_daughter(s->sib + c0, s->type + c0, c1 - c0)) continue; /* no dividing pair in this chunk */
+        for (int i = c0; i < c1; i++) {
+            int j = s->sib[i];
+            if (j < 0 || s->type[i] != 1) continue; /* i is the daughter D, j the parent P */
+            double vx = pos[3 * i] - pos[3 * j], vy = pos[3 * i + 1] - pos[3 * j + 1], vz = pos[3 * i + 2] - pos[3 * j + 2];
+            vx = st_min_image(vx, w, 1.0 / w);
+            vy = st_min_image(vy, dp, 1.0 / dp);
+            double v2 = vx * vx + vy * vy + vz * vz;
+            if (!(v2 > 0)) continue;
+            double cz = vz / sqrt(v2);
+            if (cz > 1) cz = 1;
+            if (cz < -1) cz = -1;
+            double phi = acos(cz);
+            double nx = -vx * vz, ny = -vy * vz, nz = v2 - vz * vz;
+            double nn = sqrt(nx * nx + ny * ny + nz * nz);
+            if (!(nn > 0)) continue;
+            double g = p->k_phi * phi / nn;
+            f[3 * i] += g * nx;
+            f[3 * i + 1] += g * ny;
+            f[3 * i + 2] += g * nz;
+        }
     }
 }
 

@@ -143,6 +143,7 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 #endif
 #define ST_NL_SLACK 4      /* free entries at the end of every row after a build (the repair inserts there) */
 #define ST_NL_PB_EXTRA 4096 /* cells born since the build that the build's cell list takes, beyond which a repair bins afresh */
+#define ST_SCAN_CHUNK 256  /* per-step scans: the exact pass runs only over chunks whose vectorised check finds work */
 #define ST_PAR_CHUNKS 16   /* parallel: fixed row chunks of the threaded kernel (never the thread count) */
 
 typedef struct st_nlist {
@@ -290,6 +291,8 @@ struct st_sim {
     int *sib;                /* index of the dividing-pair sibling, or -1 */
     int *released;           /* scratch: daughters released this step (cap) */
     int nreleased;
+    int moved_known, moved_bad; /* the guard's common-case test, done by the integrator's last pass (this step) */
+    int scan_chunk;          /* tests: cells per chunk of the per-step scans (0: ST_SCAN_CHUNK) */
     long long *id;
     long long next_id;
 
@@ -442,7 +445,19 @@ static inline double st_anchor_vector(const st_sim *s, const double *r, int i, d
     return sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
 }
 
+/* The guard's common case: no coordinate moved by more than this (below
+ * movement_threshold / sqrt 3 by more than the rounding), so no cell by more
+ * than the threshold. */
+static inline double st_guard_c(const st_params *p) { return p->movement_threshold * 0.5773; }
+
+/* The chunk of the per-step scans (sim.c, forces.c): the exact pass of an
+ * event or a force runs only over the chunks whose vectorised check finds
+ * work there, in the cells' order. */
+static inline int st_scan_chunk(const st_sim *s) { return s->scan_chunk > 0 ? s->scan_chunk : ST_SCAN_CHUNK; }
+
 /* sim.c */
+int st_any_daughter(const int *sib, const uint8_t *type, int n); /* a daughter of a dividing pair among the n? (vectorised) */
+int st_any_set(const uint8_t *a, int n);                          /* any of the n bytes set? (vectorised) */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */
 st_status st_sim_step_one(st_sim *s, st_error *err);

@@ -77,6 +77,42 @@ ST_CLONES static int ready_flags(const uint8_t *restrict type, const double *res
     return ready;
 }
 
+/* Where a common case fails somewhere (in a large tissue sloughing,
+ * division, release and detachment happen in nearly every step), the exact
+ * pass runs only over the chunks of st_scan_chunk(s) cells whose vectorised
+ * check says it has work there, in the same order as over all cells. */
+
+/* The first cell i >= i0 above h, or n (chunks of ch cells). */
+static int next_above(const double *pos, int i0, int n, double h, int ch) {
+    for (int c = i0; c < n; c += ch) {
+        int m = n - c < ch ? n - c : ch;
+        if (!any_above(pos + 3 * c, m, h)) continue;
+        for (int i = c; i < c + m; i++)
+            if (pos[3 * i + 2] > h) return i;
+    }
+    return n;
+}
+
+ST_CLONES static int any_flag(const int *restrict flag, int n) {
+    int any = 0;
+    for (int i = 0; i < n; i++) any |= flag[i];
+    return any;
+}
+
+/* Any of the n bytes set? */
+ST_CLONES int st_any_set(const uint8_t *restrict a, int n) {
+    int any = 0;
+    for (int i = 0; i < n; i++) any |= a[i];
+    return any;
+}
+
+/* Any daughter of a dividing pair (sib >= 0, type 1) among the n? */
+ST_CLONES int st_any_daughter(const int *restrict sib, const uint8_t *restrict type, int n) {
+    int any = 0;
+    for (int i = 0; i < n; i++) any |= (sib[i] >= 0) & (type[i] == 1);
+    return any;
+}
+
 /* Anchor mode: could an attached cell be at lim or beyond (st_anchor_vector's
  * image, and a margin over its rounding)? */
 ST_CLONES static int any_detach(const uint8_t *restrict att, const double *restrict pos, const double *restrict anchor, int n,
@@ -280,20 +316,16 @@ static void ck_restore(st_sim *s) {
 /* ----- events ------------------------------------------------------------------ */
 
 static int slough(st_sim *s) {
-    const double h = s->P->slough_height, *pos = s->pos;
-    const int n = s->n;
-    if (!any_above(pos, n, h)) return 0; /* the common case: no cell above h */
-    for (int i = 0; i < s->n;) {
-        if (s->pos[3 * i + 2] > h) {
-            int last = s->n - 1; /* st_cells_remove: slot i, its partner's link, last's partner's link */
-            if (ck_take(s) || ck_slot(s, i) || ck_slot(s, s->sib[i]) || (last != i && ck_slot(s, s->sib[last])))
-                return -1;
-            st_cells_remove(s, i);
-            s->deaths_interval++;
-            s->deaths_total++;
-        } else {
-            i++;
-        }
+    const double h = s->P->slough_height;
+    /* Slot i, once emptied, takes the last cell, which is tested in turn. */
+    const int ch = st_scan_chunk(s);
+    for (int i = next_above(s->pos, 0, s->n, h, ch); i < s->n; i = next_above(s->pos, i, s->n, h, ch)) {
+        int last = s->n - 1; /* st_cells_remove: slot i, its partner's link, last's partner's link */
+        if (ck_take(s) || ck_slot(s, i) || ck_slot(s, s->sib[i]) || (last != i && ck_slot(s, s->sib[last])))
+            return -1;
+        st_cells_remove(s, i);
+        s->deaths_interval++;
+        s->deaths_total++;
     }
     return 0;
 }
@@ -332,35 +364,40 @@ static st_status divide(st_sim *s, st_error *err) {
         flag = s->released; /* moved, its contents kept */
     }
     double ld = p->spring_length;
-    for (int i = 0; i < n0; i++) {
-        if (!flag[i]) continue;
-        /* journal: the parent, its old partner, and the slot the daughter
-         * takes (one that sloughing emptied in this step) */
-        if (ck_slot(s, i) || ck_slot(s, s->sib[i]) || ck_slot(s, s->n))
-            return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
-        if (s->sib[i] >= 0) { /* an unfinished pair (only with M longer than a cycle) */
-            s->sib[s->sib[i]] = -1;
-            s->sib[i] = -1;
+    const int ch = st_scan_chunk(s);
+    for (int c0 = 0; c0 < n0; c0 += ch) {
+        int c1 = n0 - c0 < ch ? n0 : c0 + ch;
+        if (!any_flag(flag + c0, c1 - c0)) continue; /* none ready in this chunk */
+        for (int i = c0; i < c1; i++) {
+            if (!flag[i]) continue;
+            /* journal: the parent, its old partner, and the slot the daughter
+             * takes (one that sloughing emptied in this step) */
+            if (ck_slot(s, i) || ck_slot(s, s->sib[i]) || ck_slot(s, s->n))
+                return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
+            if (s->sib[i] >= 0) { /* an unfinished pair (only with M longer than a cycle) */
+                s->sib[s->sib[i]] = -1;
+                s->sib[i] = -1;
+            }
+            int j = s->n++;
+            const double *r = s->pos + 3 * i;
+            double *q = s->pos + 3 * j;
+            q[0] = r[0];
+            q[1] = r[1];
+            q[2] = (r[2] < 0 ? 0.0 : r[2]) + ld;
+            memset(s->vel + 3 * j, 0, 3 * sizeof(double));
+            s->type[j] = 1;
+            s->age[j] = 0;
+            s->g1[j] = 0;
+            s->attached[j] = 0;
+            s->anchor[2 * j] = q[0];
+            s->anchor[2 * j + 1] = q[1];
+            s->id[j] = s->next_id++;
+            s->sib[i] = j;
+            s->sib[j] = i;
+            s->age[i] = 0;
+            s->g1[i] = p->g1_base + p->g1_spread * gsl_rng_uniform(s->rng);
+            s->births_total++;
         }
-        int j = s->n++;
-        const double *r = s->pos + 3 * i;
-        double *q = s->pos + 3 * j;
-        q[0] = r[0];
-        q[1] = r[1];
-        q[2] = (r[2] < 0 ? 0.0 : r[2]) + ld;
-        memset(s->vel + 3 * j, 0, 3 * sizeof(double));
-        s->type[j] = 1;
-        s->age[j] = 0;
-        s->g1[j] = 0;
-        s->attached[j] = 0;
-        s->anchor[2 * j] = q[0];
-        s->anchor[2 * j + 1] = q[1];
-        s->id[j] = s->next_id++;
-        s->sib[i] = j;
-        s->sib[j] = i;
-        s->age[i] = 0;
-        s->g1[i] = p->g1_base + p->g1_spread * gsl_rng_uniform(s->rng);
-        s->births_total++;
     }
     return ST_OK;
 }
@@ -371,14 +408,19 @@ static st_status divide(st_sim *s, st_error *err) {
 static int release_pairs(st_sim *s, double dt) {
     double m = s->P->m;
     s->nreleased = 0;
-    for (int i = 0; i < s->n; i++) {
-        int j = s->sib[i];
-        if (j < 0 || s->type[i] != 1) continue;
-        if (s->age[i] + dt >= m - T_EPS) {
-            if (ck_take(s) || ck_slot(s, i) || ck_slot(s, j)) return -1;
-            s->sib[i] = -1;
-            s->sib[j] = -1;
-            s->released[s->nreleased++] = i;
+    const int n = s->n, ch = st_scan_chunk(s);
+    for (int c0 = 0; c0 < n; c0 += ch) {
+        int c1 = n - c0 < ch ? n : c0 + ch;
+        if (!st_any_daughter(s->sib + c0, s->type + c0, c1 - c0)) continue; /* no dividing pair in this chunk */
+        for (int i = c0; i < c1; i++) {
+            int j = s->sib[i];
+            if (j < 0 || s->type[i] != 1) continue;
+            if (s->age[i] + dt >= m - T_EPS) {
+                if (ck_take(s) || ck_slot(s, i) || ck_slot(s, j)) return -1;
+                s->sib[i] = -1;
+                s->sib[j] = -1;
+                s->released[s->nreleased++] = i;
+            }
         }
     }
     return 0;
@@ -387,22 +429,28 @@ static int release_pairs(st_sim *s, double dt) {
 static int detach(st_sim *s) {
     const st_params *p = s->P;
     double lim = p->detach;
-    if (p->membrane_mode == ST_MEMBRANE_ANCHOR &&
-        !any_detach(s->attached, s->pos, s->anchor, s->n, p->width, p->depth, lim * lim * (1 - 1e-12)))
-        return 0; /* the common case: every attached cell well within lim */
-    for (int i = 0; i < s->n; i++) {
-        if (!s->attached[i]) continue;
-        const double *r = s->pos + 3 * i;
-        double da;
-        if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-            double v[3];
-            da = st_anchor_vector(s, r, i, v);
-        } else {
-            da = r[2];
-        }
-        if (da >= lim) {
-            if (ck_take(s) || ck_slot(s, i)) return -1;
-            s->attached[i] = 0;
+    const int n = s->n, ch = st_scan_chunk(s);
+    for (int c0 = 0; c0 < n; c0 += ch) {
+        int c1 = n - c0 < ch ? n : c0 + ch;
+        if (!st_any_set(s->attached + c0, c1 - c0)) continue; /* no attached cell here: no position read */
+        if (p->membrane_mode == ST_MEMBRANE_ANCHOR &&
+            !any_detach(s->attached + c0, s->pos + 3 * c0, s->anchor + 2 * c0, c1 - c0, p->width, p->depth,
+                        lim * lim * (1 - 1e-12)))
+            continue; /* the common case: every attached cell of the chunk well within lim */
+        for (int i = c0; i < c1; i++) {
+            if (!s->attached[i]) continue;
+            const double *r = s->pos + 3 * i;
+            double da;
+            if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
+                double v[3];
+                da = st_anchor_vector(s, r, i, v);
+            } else {
+                da = r[2];
+            }
+            if (da >= lim) {
+                if (ck_take(s) || ck_slot(s, i)) return -1;
+                s->attached[i] = 0;
+            }
         }
     }
     return 0;
@@ -433,11 +481,12 @@ static void commit_cells(st_sim *s, const double *old, double dt) {
 static st_status guard(st_sim *s, double dt, st_error *err) {
     double lim2 = s->P->movement_threshold * s->P->movement_threshold, worst = 0;
     int wi = -1, bad = 0;
-    /* The common case in one vectorised pass over the coordinates: none moved
-     * by more than lim / sqrt 3 (a non-finite proposal fails it too), so no
-     * cell by more than lim. Else the exact test below. */
-    const double c = s->P->movement_threshold * 0.5773; /* below 1 / sqrt 3 by more than the rounding */
-    bad = any_moved(s->pos, s->pnew, 3 * (long)s->n, c);
+    /* The common case in one vectorised pass over the coordinates (forward
+     * Euler's own pass makes it, moved_known): none moved by more than
+     * lim / sqrt 3 (a non-finite proposal fails it too), so no cell by more
+     * than lim. Else the exact test below. */
+    const double c = st_guard_c(s->P);
+    bad = s->moved_known ? s->moved_bad : any_moved(s->pos, s->pnew, 3 * (long)s->n, c);
     if (!bad) return ST_OK;
     for (int i = 0; i < s->n; i++) {
         const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
@@ -494,6 +543,7 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
         return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     }
 
+    s->moved_known = 0;
     rc = st_integrators[p->integrator]->step(s, dt, err);
     if (!rc) rc = guard(s, dt, err);
     if (rc) { /* undo the step's events: the state is exactly the one before the step, counters

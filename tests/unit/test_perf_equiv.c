@@ -658,6 +658,45 @@ static void check_adh_table(void) {
     dp_alpha = 0.02;
 }
 
+/* The per-step scans run their exact passes only over the chunks of
+ * st_scan_chunk cells whose vectorised check finds work there. On a tiled
+ * 40 x 40 CD tissue (about 70 chunks of 256), with the rotational force, in
+ * both membrane modes, where cells slough or divide in most steps, the run is
+ * the same, bit for bit, with chunks of 256 cells, of 1 and of the whole
+ * tissue (the whole-array scans the chunks replace). */
+static void check_scan_chunks(json_t *snap150) {
+    json_t *tiled = st_snapshot_tile(snap150, 4, 1, NULL);
+    const int chunk[3] = {0, 1, 1 << 30};
+    const char *mode[2] = {"anchor", "vertical"};
+    for (int m = 0; m < 2; m++) {
+        st_sim *r[3] = {NULL, NULL, NULL};
+        long ev0 = 0;
+        for (int k = 0; k < 3; k++) {
+            json_t *ov = json_pack("{s:{s:f}, s:s}", "forces.rotational", "k_phi", 1.0, "forces.membrane_adhesion.mode", mode[m]);
+            st_error e = {0};
+            r[k] = st_sim_from_snapshot(tiled, ov, &e);
+            json_decref(ov);
+            if (!r[k]) {
+                CHECK(0, "scan chunks: restore (%s)", e.message);
+                break;
+            }
+            r[k]->scan_chunk = chunk[k];
+            ev0 = r[k]->births_total + r[k]->deaths_total;
+            CHECK(st_sim_step(r[k], 150, NULL, &e) == ST_OK, "scan chunks, %s membrane: 150 steps with chunks of %d (%s)",
+                  mode[m], chunk[k], e.message);
+        }
+        if (r[0] && r[1] && r[2]) {
+            long ev = r[0]->births_total + r[0]->deaths_total - ev0;
+            CHECK(same_cells(r[0], r[1]) && same_cells(r[0], r[2]) && ev > 75 && r[0]->n > 15000,
+                  "%s membrane, rotational force, %d cells: the same cells with chunks of 256, 1 and all, bit for bit "
+                  "(%ld births and deaths in 150 steps)",
+                  mode[m], r[0]->n, ev);
+        }
+        for (int k = 0; k < 3; k++) st_sim_free(r[k]);
+    }
+    json_decref(tiled);
+}
+
 int main(void) {
     check_exp_log();
     check_adh_table();
@@ -709,6 +748,7 @@ int main(void) {
         check_threads(snap150);
         check_repair_tiled(snap150, 0);
         check_repair_tiled(snap150, 1);
+        check_scan_chunks(snap150);
         json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
