@@ -90,13 +90,26 @@ static inline void top2(double e, double *e1, double *e2) {
     }
 }
 
+/* The slots whose cell is not the one at the build, as the repair's pass
+ * finds them (ascending): the first cap in slot[], all counted in n. */
+typedef struct {
+    int *slot;
+    int n, cap;
+} chg_t;
+
+static inline void chg_add(chg_t *ch, int i) {
+    if (ch->n < ch->cap) ch->slot[ch->n] = i;
+    ch->n++;
+}
+
 /* The validity test's pass over cells [i0, n): the two largest excesses
  * into *e1 >= *e2 (merged with what they hold); *bad when a position is NaN
  * or (skip = 0) a slot holds another cell than at the build. skip = 1 (the
- * repair): such slots are left out instead (excess -inf). */
+ * repair): such slots are left out instead (excess -inf), and collected in
+ * *ch. */
 static void excess_top2(const double *pos, const double *ref, const double *h, const long long *id,
                         const long long *rid, int i0, int n, double w, double d, int skip, double *e1, double *e2,
-                        int *bad) {
+                        int *bad, chg_t *ch) {
     const double iw = 1.0 / w, id_ = 1.0 / d;
     int b = 0;
     for (int i = i0; i < n; i++) {
@@ -109,6 +122,7 @@ static void excess_top2(const double *pos, const double *ref, const double *h, c
          * and the guard rejects the step anyway. */
         b |= (e != e) | (other & !skip);
         top2(skip && other ? -INFINITY : e, e1, e2);
+        if (skip && other) chg_add(ch, i);
     }
     *bad |= b;
 }
@@ -119,7 +133,7 @@ static void excess_top2(const double *pos, const double *ref, const double *h, c
  * tail by excess_top2: the same excesses, so the same two largest. */
 ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, const double *h, const long long *id,
                                          const long long *rid, int n, double w, double d, int skip, double *e1,
-                                         double *e2, int *bad) {
+                                         double *e2, int *bad, chg_t *ch) {
     const st_box8 box = st_box8_set(w, d);
     const __m512i ix1 = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), ix2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
                   iy1 = _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), iy2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
@@ -141,7 +155,11 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
         __m512d e = _mm512_sub_pd(_mm512_sqrt_pd(d2), _mm512_loadu_pd(h + i));
         __mmask8 other = _mm512_cmpneq_epi64_mask(_mm512_loadu_si512(id + i), _mm512_loadu_si512(rid + i));
         b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) | (skip ? 0 : other);
-        if (skip) e = _mm512_mask_mov_pd(e, other, _mm512_set1_pd(-INFINITY));
+        if (skip && other) { /* (rare: events) */
+            e = _mm512_mask_mov_pd(e, other, _mm512_set1_pd(-INFINITY));
+            for (int k = 0; k < 8; k++)
+                if (other >> k & 1) chg_add(ch, i + k);
+        }
         m2 = _mm512_max_pd(m2, _mm512_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
         m1 = _mm512_max_pd(m1, e);
     }
@@ -149,24 +167,25 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
     _mm512_storeu_pd(l1, m1);
     _mm512_storeu_pd(l2, m2);
     for (int k = 0; k < 8; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
-    excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad);
+    excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad, ch);
     *bad |= b != 0;
 }
 #endif
 
 /* The two largest excesses of cells [0, n) into *e1 >= *e2, vectorised
- * where the CPU can (the same values either way); see excess_top2. */
+ * where the CPU can (the same values either way); see excess_top2 (ch: only
+ * with skip = 1). */
 static void excess_pass(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
-                        double *e2, int *bad) {
+                        double *e2, int *bad, chg_t *ch) {
 #if ST_HAVE_AVX512
     static int vec = -1; /* the same value every time: a benign race */
     if (vec < 0) vec = st_avx512_usable();
     if (vec) {
-        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad);
+        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch);
         return;
     }
 #endif
-    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad);
+    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad, ch);
 }
 
 int st_nlist_valid(const st_sim *s, const double *pos) {
@@ -174,7 +193,7 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
     if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
     int bad = 0;
     double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses, one vectorised pass */
-    excess_pass(nl, pos, s->id, s->n, 0, &e1, &e2, &bad);
+    excess_pass(nl, pos, s->id, s->n, 0, &e1, &e2, &bad, NULL);
     return !bad && e1 + e2 < 0;
 }
 
@@ -242,14 +261,16 @@ static long sort_row(int *a, long b0, long b1) {
     return w;
 }
 
-static int kernel_scratch(st_nlist *nl, int n) {
-    long mb = 0;
-    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
-        int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
-        long e = 0;
-        for (int i = i0; i < i1; i++) e += nl->stop[i] - nl->start[i];
-        if (e > mb) mb = e;
-    }
+/* The entries of rows i0 .. min(i0 + ST_NL_BLOCK, n) - 1. */
+static long block_entries(const st_nlist *nl, int i0, int n) {
+    int i1 = i0 + ST_NL_BLOCK < n ? i0 + ST_NL_BLOCK : n;
+    long e = 0;
+    for (int i = i0; i < i1; i++) e += nl->stop[i] - nl->start[i];
+    return e;
+}
+
+/* The kernel's scratch holds the largest block of rows (mb entries). */
+static int kernel_scratch_fit(st_nlist *nl, long mb) {
     if (mb + 8 > nl->kcap) {
         long cap = nl->kcap ? nl->kcap : 256;
         while (cap < mb + 8) cap *= 2;
@@ -257,6 +278,15 @@ static int kernel_scratch(st_nlist *nl, int n) {
         nl->kcap = cap;
     }
     return 0;
+}
+
+static int kernel_scratch(st_nlist *nl, int n) {
+    long mb = 0;
+    for (int i0 = 0; i0 < n; i0 += ST_NL_BLOCK) {
+        long e = block_entries(nl, i0, n);
+        if (e > mb) mb = e;
+    }
+    return kernel_scratch_fit(nl, mb);
 }
 
 /* The bin geometry shared by the list and the locality sort (sort.c): bins at
@@ -687,9 +717,9 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
  * after a build), and a row that outgrows its room moves to the end of the
  * array (the old room is garbage until the next build).
  *  1. The changed slots: old slots whose cell left or moved, new slots whose
- *     cell arrived or was born (ids compared; O(n)). Every cell, old or
- *     newborn, must be within its allowance of its reference position, else
- *     a rebuild.
+ *     cell arrived or was born (ids compared in the validity test's pass,
+ *     O(n)). Every cell, old or newborn, must be within its allowance of its
+ *     reference position, else a rebuild.
  *  2. Out: every pair of a changed old cell c. Its row is emptied; the rows
  *     a < c holding c are found among the cells a whose reference positions
  *     are within rc + 2 max h of c's (a pair is only ever listed that close;
@@ -810,21 +840,26 @@ int st_nlist_update(st_sim *s, const double *pos) {
     st_nlist *nl = &s->nl;
     const int n = s->n, no = nl->n;
     if (no < 0 || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
-    if (no == n && st_nlist_valid(s, pos)) return 1;
-    if (nl->no_repair || nl->garbage > (nl->len - nl->garbage) / 2) return 0;
-    if (st_nlist_reserve(nl, n > no ? n : no)) return 0; /* before taking pointers into the arrays */
     const long long *id = s->id;
-    long long *rid = nl->ref_id;
-    /* 1. Changed slots: new slots whose id is not the old one, and old ones. */
     static const int LIM = REPAIR_MAX;
     int cn[REPAIR_MAX], co[REPAIR_MAX], src[REPAIR_MAX], ncn = 0, nco = 0;
     int mn = n < no ? n : no;
-    for (int a = 0; a < mn; a++)
-        if (id[a] != rid[a]) {
-            if (ncn >= LIM) return 0;
-            cn[ncn++] = a;
-            co[nco++] = a;
-        }
+    /* One pass over the cells in their old slots: the two largest excesses
+     * (movement since the reference minus allowance; the list stays valid
+     * while they sum below 0, as in st_nlist_valid) and (1.) the slots whose
+     * cell changed, left out of the excesses. */
+    int bad = 0;
+    double e1 = -INFINITY, e2 = -INFINITY;
+    chg_t ch = {cn, 0, LIM};
+    excess_pass(nl, pos, id, mn, 1, &e1, &e2, &bad, &ch);
+    if (no == n && ch.n == 0) return !bad && e1 + e2 < 0; /* the same cells: st_nlist_valid */
+    if (bad || ch.n > LIM) return 0;
+    if (nl->no_repair || nl->garbage > (nl->len - nl->garbage) / 2) return 0;
+    if (st_nlist_reserve(nl, n > no ? n : no)) return 0; /* before taking pointers into the arrays */
+    long long *rid = nl->ref_id;
+    /* 1. Changed slots: new slots whose id is not the old one, and old ones. */
+    ncn = nco = ch.n;
+    memcpy(co, cn, sizeof(int) * (size_t)ch.n);
     for (int a = mn; a < n; a++) {
         if (ncn >= LIM) return 0;
         cn[ncn++] = a;
@@ -853,12 +888,9 @@ int st_nlist_update(st_sim *s, const double *pos) {
         dx = st_min_image(dx, w, iw);      \
         dy = st_min_image(dy, d, id_);     \
     } while (0)
-    /* The list stays valid while the two largest excesses (movement since the
-     * reference minus allowance) sum below 0, as in st_nlist_valid; a newborn
-     * starts at its reference (excess -hfast). */
+    /* The changed cells' excesses join the others' (a newborn starts at its
+     * reference: excess -hfast). */
     {
-        int bad = 0;
-        double e1 = -INFINITY, e2 = -INFINITY;
 #define EXCESS(dx, dy, dz, hh)                                      \
     do {                                                            \
         MIN_IMAGE(dx, dy);                                          \
@@ -866,7 +898,6 @@ int st_nlist_update(st_sim *s, const double *pos) {
         bad |= !(e_ == e_);                                         \
         top2(e_, &e1, &e2);                                         \
     } while (0)
-        excess_pass(nl, pos, id, mn, 1, &e1, &e2, &bad); /* the cells in their old slots */
         for (int p = 0; p < ncn; p++) {
             int b = cn[p], o = src[p];
             double dx = 0, dy = 0, dz = 0, hh = hfast;
@@ -1010,9 +1041,16 @@ int st_nlist_update(st_sim *s, const double *pos) {
     nl->n = n;
     nl->repairs++;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
-    if (kernel_scratch(nl, n)) {
-        nl->n = -1;
-        return 0;
+    /* The kernel's scratch: only the blocks whose rows grew (those merged
+     * into, ascending in xbuf) can have outgrown it. */
+    for (long e = 0, last = -1; e < nx; e++) {
+        long b = nl->xbuf[2 * e] / ST_NL_BLOCK;
+        if (b == last) continue;
+        last = b;
+        if (kernel_scratch_fit(nl, block_entries(nl, (int)b * ST_NL_BLOCK, n))) {
+            nl->n = -1;
+            return 0;
+        }
     }
     nl->pb_ok = pb; /* the build's cell list, in the new slots */
     return 1;
