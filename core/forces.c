@@ -965,30 +965,24 @@ static void membrane_forces(const st_sim *s, const double *pos, double *f) {
 static void rotational_forces(const st_sim *s, const double *pos, double *f) {
     const st_params *p = s->P;
     double w = p->width, dp = p->depth;
-    const int n = s->n, ch = st_scan_chunk(s);
-    for (int c0 = 0; c0 < n; c0 += ch) {
-        int c1 = n - c0 < ch ? n : c0 + ch;
-        if (!st_any_daughter(s->sib + c0, s->type + c0, c1 - c0)) continue; /* no dividing pair in this chunk */
-        for (int i = c0; i < c1; i++) {
-            int j = s->sib[i];
-            if (j < 0 || s->type[i] != 1) continue; /* i is the daughter D, j the parent P */
-            double vx = pos[3 * i] - pos[3 * j], vy = pos[3 * i + 1] - pos[3 * j + 1], vz = pos[3 * i + 2] - pos[3 * j + 2];
-            vx = st_min_image(vx, w, 1.0 / w);
-            vy = st_min_image(vy, dp, 1.0 / dp);
-            double v2 = vx * vx + vy * vy + vz * vz;
-            if (!(v2 > 0)) continue;
-            double cz = vz / sqrt(v2);
-            if (cz > 1) cz = 1;
-            if (cz < -1) cz = -1;
-            double phi = acos(cz);
-            double nx = -vx * vz, ny = -vy * vz, nz = v2 - vz * vz;
-            double nn = sqrt(nx * nx + ny * ny + nz * nz);
-            if (!(nn > 0)) continue;
-            double g = p->k_phi * phi / nn;
-            f[3 * i] += g * nx;
-            f[3 * i + 1] += g * ny;
-            f[3 * i + 2] += g * nz;
-        }
+    for (int i = st_next_daughter(s, 0); i < s->n; i = st_next_daughter(s, i + 1)) {
+        int j = s->sib[i]; /* i is the daughter D, j the parent P */
+        double vx = pos[3 * i] - pos[3 * j], vy = pos[3 * i + 1] - pos[3 * j + 1], vz = pos[3 * i + 2] - pos[3 * j + 2];
+        vx = st_min_image(vx, w, 1.0 / w);
+        vy = st_min_image(vy, dp, 1.0 / dp);
+        double v2 = vx * vx + vy * vy + vz * vz;
+        if (!(v2 > 0)) continue;
+        double cz = vz / sqrt(v2);
+        if (cz > 1) cz = 1;
+        if (cz < -1) cz = -1;
+        double phi = acos(cz);
+        double nx = -vx * vz, ny = -vy * vz, nz = v2 - vz * vz;
+        double nn = sqrt(nx * nx + ny * ny + nz * nz);
+        if (!(nn > 0)) continue;
+        double g = p->k_phi * phi / nn;
+        f[3 * i] += g * nx;
+        f[3 * i + 1] += g * ny;
+        f[3 * i + 2] += g * nz;
     }
 }
 

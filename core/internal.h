@@ -456,7 +456,7 @@ static inline double st_guard_c(const st_params *p) { return p->movement_thresho
 static inline int st_scan_chunk(const st_sim *s) { return s->scan_chunk > 0 ? s->scan_chunk : ST_SCAN_CHUNK; }
 
 /* sim.c */
-int st_any_daughter(const int *sib, const uint8_t *type, int n); /* a daughter of a dividing pair among the n? (vectorised) */
+int st_next_daughter(const st_sim *s, int i0); /* the first daughter of a dividing pair (sib >= 0, type 1) from slot i0 on, or n */
 int st_any_set(const uint8_t *a, int n);                          /* any of the n bytes set? (vectorised) */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */

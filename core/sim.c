@@ -107,10 +107,21 @@ ST_CLONES int st_any_set(const uint8_t *restrict a, int n) {
 }
 
 /* Any daughter of a dividing pair (sib >= 0, type 1) among the n? */
-ST_CLONES int st_any_daughter(const int *restrict sib, const uint8_t *restrict type, int n) {
+ST_CLONES static int any_daughter(const int *restrict sib, const uint8_t *restrict type, int n) {
     int any = 0;
     for (int i = 0; i < n; i++) any |= (sib[i] >= 0) & (type[i] == 1);
     return any;
+}
+
+int st_next_daughter(const st_sim *s, int i0) {
+    const int n = s->n, ch = st_scan_chunk(s);
+    for (int c = i0; c < n; c += ch) {
+        int m = n - c < ch ? n - c : ch;
+        if (!any_daughter(s->sib + c, s->type + c, m)) continue;
+        for (int i = c; i < c + m; i++)
+            if (s->sib[i] >= 0 && s->type[i] == 1) return i;
+    }
+    return n;
 }
 
 /* Anchor mode: could an attached cell be at lim or beyond (st_anchor_vector's
@@ -408,19 +419,13 @@ static st_status divide(st_sim *s, st_error *err) {
 static int release_pairs(st_sim *s, double dt) {
     double m = s->P->m;
     s->nreleased = 0;
-    const int n = s->n, ch = st_scan_chunk(s);
-    for (int c0 = 0; c0 < n; c0 += ch) {
-        int c1 = n - c0 < ch ? n : c0 + ch;
-        if (!st_any_daughter(s->sib + c0, s->type + c0, c1 - c0)) continue; /* no dividing pair in this chunk */
-        for (int i = c0; i < c1; i++) {
-            int j = s->sib[i];
-            if (j < 0 || s->type[i] != 1) continue;
-            if (s->age[i] + dt >= m - T_EPS) {
-                if (ck_take(s) || ck_slot(s, i) || ck_slot(s, j)) return -1;
-                s->sib[i] = -1;
-                s->sib[j] = -1;
-                s->released[s->nreleased++] = i;
-            }
+    for (int i = st_next_daughter(s, 0); i < s->n; i = st_next_daughter(s, i + 1)) {
+        int j = s->sib[i];
+        if (s->age[i] + dt >= m - T_EPS) {
+            if (ck_take(s) || ck_slot(s, i) || ck_slot(s, j)) return -1;
+            s->sib[i] = -1;
+            s->sib[j] = -1;
+            s->released[s->nreleased++] = i;
         }
     }
     return 0;
