@@ -63,8 +63,9 @@ check: $(B)/libstratum.a
 clean:
 	rm -rf $(B)
 
-# Performance (docs/performance.md): the force kernel, the list's passes and
-# the step's guard are vectorised by the compiler. These flags change no
+# Performance (docs/performance.md): the force kernel, the list's passes, the
+# step's per-cell scans and guard, and forward Euler's pass (which makes the
+# guard's test) are vectorised by the compiler. These flags change no
 # result bit: -fno-math-errno and -fno-trapping-math only let it if-convert
 # and vectorise sqrt, division, compares and selects (errno and FP exception
 # flags are never read); -ffp-contract=off keeps a*b+c two roundings on every
@@ -72,7 +73,7 @@ clean:
 # picks the vector width.
 KERNEL_ARCH  ?=
 KERNEL_FLAGS ?= -fno-math-errno -fno-trapping-math -ffp-contract=off $(KERNEL_ARCH)
-KERNEL_OBJ   := $(B)/core/forces.o $(B)/core/neighbours.o $(B)/core/sim.o
+KERNEL_OBJ   := $(B)/core/forces.o $(B)/core/neighbours.o $(B)/core/sim.o $(B)/core/integrator_euler.o
 $(KERNEL_OBJ): $(B)/core/%.o: core/%.c $(wildcard include/stratum/*.h core/*.h)
 	@mkdir -p $(dir $@)
 	$(CC) $(CPPFLAGS) $(CFLAGS) $(KERNEL_FLAGS) -c -o $@ $<
