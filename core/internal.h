@@ -141,7 +141,11 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 #ifndef ST_NL_SLOW
 #define ST_NL_SLOW 0.03    /* (0.08 and 0.03: 10% fewer candidates, 25% more builds on the filled tissue; docs/performance.md) */
 #endif
+#ifndef ST_NL_LIFE
+#define ST_NL_LIFE 10      /* steps over which a build judges a cell's movement (slow, fast) since its reference */
+#endif
 #define ST_NL_SLACK 4      /* free entries at the end of every row after a build (the repair inserts there) */
+#define ST_NL_RR 2048      /* cells a repair gives fresh references at once, beyond which a rebuild (neighbours.c, RR) */
 #define ST_NL_PB_EXTRA 4096 /* cells born since the build that the build's cell list takes, beyond which a repair bins afresh */
 #define ST_SCAN_CHUNK 256  /* per-step scans: the exact pass runs only over chunks whose vectorised check finds work */
 #define ST_PAR_CHUNKS 16   /* parallel: fixed row chunks of the threaded kernel (never the thread count) */
@@ -167,6 +171,17 @@ typedef struct st_nlist {
     int pb_ok, nh, hcap, nxh;
     int *hslot, *shandle, *xh; /* hcap, cap, ST_NL_PB_EXTRA */
     double pb_rl;            /* its bin size (rc + skin) */
+    int nhb;                 /* handles at the build (cells then); newborns' handles follow */
+    double *bref;            /* 3 cap: the references at the build, by handle (where the cell sits in that cell list) */
+    long rerefs;             /* cells given a fresh reference instead of a rebuild (diagnostics) */
+    int *rstep;              /* cap: the step at which each cell took its reference */
+    int bp_cap;              /* cap when bpos last held the build's positions in bin order (single precision) */
+    float bp_big;            /* the largest |coordinate| then (their rounding) */
+    double *rtmp;            /* repair scratch: 9 x 4096 doubles (neighbours.c) */
+    int *sbuf;               /* repair scratch: a search's candidates (scap) */
+    long scap;
+    int rerefd;              /* cells have had fresh references since the build */
+    int no_reref;            /* tests: rebuild when the validity test fails instead of re-referencing */
     double *bpos;            /* 3n: positions in bin order (build scratch) */
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;

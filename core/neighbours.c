@@ -15,7 +15,9 @@
  * the torus). The cells are checked to be the same cells in the same slots
  * (ids compared one by one), so sloughing, division, sorting and restores are
  * all noticed without hooks; sloughing and division are then repaired by
- * editing the rows that change (st_nlist_update) rather than a rebuild.
+ * editing the rows that change (st_nlist_update) rather than a rebuild, and
+ * so are the few cells that reach their allowance first (RR: they take fresh
+ * references; a rebuild only when many do).
  *
  * Determinism: the list only decides which candidate pairs are examined. The
  * force kernel skips candidates beyond the cut-off and accumulates the rest
@@ -43,8 +45,14 @@ static inline void bin_coords(const st_nlist *nl, int b, int *bx, int *by, int *
     *bz = b / (nl->nbx * nl->nby);
 }
 
+#define REPAIR_MAX 4096 /* the repair: changed slots beyond which a rebuild is cheaper */
+
 void st_nlist_free(st_nlist *nl) {
     free(nl->ref);
+    free(nl->bref);
+    free(nl->rstep);
+    free(nl->rtmp);
+    free(nl->sbuf);
     free(nl->ref_id);
     free(nl->start);
     free(nl->nbr);
@@ -70,8 +78,9 @@ void st_nlist_free(st_nlist *nl) {
 }
 
 size_t st_nlist_memory(const st_nlist *nl) {
-    /* per cell: ref, ref_id, start, stop, lim, bin_cells, cell_bin, bpos, h, xstart, map, shandle */
-    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4 + 4) + (size_t)nl->ecap * 4 +
+    /* per cell: ref, ref_id, start, stop, lim, bin_cells, cell_bin, bpos, h, xstart, map, shandle, bref, rstep */
+    return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4 + 4 + 3 * 8 + 4) + (size_t)nl->ecap * 4 +
+           (nl->rtmp ? (size_t)9 * REPAIR_MAX * 8 : 0) + (size_t)nl->scap * 4 + /* the repair's scratch */
            (size_t)nl->hcap * 4 + (nl->xh ? (size_t)ST_NL_PB_EXTRA * 4 : 0) +
            (size_t)nl->bins_cap * 4 + (size_t)nl->kcap * ST_NL_KCOLS * 8 + (size_t)nl->xcap * 4 + (size_t)nl->xrcap * 4 +
            (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
@@ -90,8 +99,11 @@ static inline void top2(double e, double *e1, double *e2) {
     }
 }
 
+#define REPAIR_TAU 0.02 /* RR (the repair): the cells whose excess is above -REPAIR_TAU, CD */
+
 /* The slots whose cell is not the one at the build, as the repair's pass
- * finds them (ascending): the first cap in slot[], all counted in n. */
+ * finds them (ascending): the first cap in slot[], all counted in n; and
+ * (near) those within REPAIR_TAU of their allowance. */
 typedef struct {
     int *slot;
     int n, cap;
@@ -109,7 +121,7 @@ static inline void chg_add(chg_t *ch, int i) {
  * *ch. */
 static void excess_top2(const double *pos, const double *ref, const double *h, const long long *id,
                         const long long *rid, int i0, int n, double w, double d, int skip, double *e1, double *e2,
-                        int *bad, chg_t *ch) {
+                        int *bad, chg_t *ch, chg_t *near) {
     const double iw = 1.0 / w, id_ = 1.0 / d;
     int b = 0;
     for (int i = i0; i < n; i++) {
@@ -123,6 +135,7 @@ static void excess_top2(const double *pos, const double *ref, const double *h, c
         b |= (e != e) | (other & !skip);
         top2(skip && other ? -INFINITY : e, e1, e2);
         if (skip && other) chg_add(ch, i);
+        else if (near && e > -REPAIR_TAU) chg_add(near, i);
     }
     *bad |= b;
 }
@@ -133,7 +146,7 @@ static void excess_top2(const double *pos, const double *ref, const double *h, c
  * tail by excess_top2: the same excesses, so the same two largest. */
 ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, const double *h, const long long *id,
                                          const long long *rid, int n, double w, double d, int skip, double *e1,
-                                         double *e2, int *bad, chg_t *ch) {
+                                         double *e2, int *bad, chg_t *ch, chg_t *near) {
     const st_box8 box = st_box8_set(w, d);
     const __m512i ix1 = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), ix2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
                   iy1 = _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), iy2 = _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
@@ -160,6 +173,10 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
             for (int k = 0; k < 8; k++)
                 if (other >> k & 1) chg_add(ch, i + k);
         }
+        __mmask8 nr = near ? _mm512_cmp_pd_mask(e, _mm512_set1_pd(-REPAIR_TAU), _CMP_GT_OQ) : 0;
+        if (nr) /* (rare: only when the list nears its end) */
+            for (int k = 0; k < 8; k++)
+                if (nr >> k & 1) chg_add(near, i + k);
         m2 = _mm512_max_pd(m2, _mm512_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
         m1 = _mm512_max_pd(m1, e);
     }
@@ -167,7 +184,7 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
     _mm512_storeu_pd(l1, m1);
     _mm512_storeu_pd(l2, m2);
     for (int k = 0; k < 8; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
-    excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad, ch);
+    excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad, ch, near);
     *bad |= b != 0;
 }
 #endif
@@ -176,16 +193,16 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
  * where the CPU can (the same values either way); see excess_top2 (ch: only
  * with skip = 1). */
 static void excess_pass(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
-                        double *e2, int *bad, chg_t *ch) {
+                        double *e2, int *bad, chg_t *ch, chg_t *near) {
 #if ST_HAVE_AVX512
     static int vec = -1; /* the same value every time: a benign race */
     if (vec < 0) vec = st_avx512_usable();
     if (vec) {
-        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch);
+        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
         return;
     }
 #endif
-    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad, ch);
+    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
 }
 
 int st_nlist_valid(const st_sim *s, const double *pos) {
@@ -193,7 +210,7 @@ int st_nlist_valid(const st_sim *s, const double *pos) {
     if (nl->n != s->n || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
     int bad = 0;
     double e1 = -INFINITY, e2 = -INFINITY; /* the two largest excesses, one vectorised pass */
-    excess_pass(nl, pos, s->id, s->n, 0, &e1, &e2, &bad, NULL);
+    excess_pass(nl, pos, s->id, s->n, 0, &e1, &e2, &bad, NULL, NULL);
     return !bad && e1 + e2 < 0;
 }
 
@@ -349,7 +366,8 @@ int st_nlist_reserve(st_nlist *nl, int n) {
         st_grow((void **)&nl->bin_cells, sizeof(int), cap) ||
         st_grow((void **)&nl->cell_bin, sizeof(int), cap) || st_grow((void **)&nl->bpos, 3 * sizeof(double), cap) ||
         st_grow((void **)&nl->h, sizeof(double), cap) || st_grow((void **)&nl->xstart, sizeof(int), cap + 1) ||
-        st_grow((void **)&nl->shandle, sizeof(int), cap))
+        st_grow((void **)&nl->shandle, sizeof(int), cap) || st_grow((void **)&nl->bref, 3 * sizeof(double), cap) ||
+        st_grow((void **)&nl->rstep, sizeof(int), cap))
         return -1;
     nl->cap = cap;
     return 0;
@@ -559,10 +577,13 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
     double *h = nl->h;
     /* Allowances: hfast for the cells of a dividing pair and for cells that
-     * moved more than half the usual allowance (skin/4) since the last build
-     * (they are moving fast: an extrusion, a release), hslow for those that
-     * moved less than ST_NL_SLOW, skin/2 for the others. Only the fast ones reach beyond
-     * rl (= rc + skin): the scan below takes rc + min(h_i + h_j, skin). */
+     * moved more than half the usual allowance (skin/4) per ST_NL_LIFE steps
+     * since they took their references (they are moving fast: an extrusion,
+     * a release), hslow for those that moved less than ST_NL_SLOW per
+     * ST_NL_LIFE steps, skin/2 for the others. (As rates: a list that the
+     * repairs keep alive longer does not make its cells look faster.) Only
+     * the fast ones reach beyond rl (= rc + skin): the scan below takes
+     * rc + min(h_i + h_j, skin). */
     for (int i = 0; i < n; i++) {
         int fast = s->sib[i] >= 0, slow = 0;
         if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
@@ -571,6 +592,9 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
             dx = st_min_image(dx, w, 1.0 / w);
             dy = st_min_image(dy, d, 1.0 / d);
             double m2 = dx * dx + dy * dy + dz * dz;
+            /* as a rate: scaled to ST_NL_LIFE steps since the cell took its reference */
+            long T = s->steps - nl->rstep[i];
+            if (T > 0) m2 *= ((double)ST_NL_LIFE / T) * ((double)ST_NL_LIFE / T);
             fast = m2 > q * q;
             slow = m2 < ST_NL_SLOW * ST_NL_SLOW;
         }
@@ -591,6 +615,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
      * and of the scan's arithmetic, each below 1e-6 |coordinates| with room
      * to spare, plus 1e-4 CD. */
     float geo[8] = {(float)w, (float)d, (float)(1.0 / w), (float)(1.0 / d), (float)(rc + 1e-4 + 1e-5 * big), (float)skin, 0, 0};
+    nl->bp_cap = nl->cap;
+    nl->bp_big = (float)big;
     if (!scan) scan = scan_pick(); /* the same function every time: a benign race */
 
     /* Pairs with a fast cell beyond rl: searched two bins out (rc + 2 hfast
@@ -683,6 +709,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     if (kernel_scratch(nl, n)) return -1;
     memcpy(nl->ref, pos, 3 * sizeof(double) * (size_t)n);
     memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
+    for (int i = 0; i < n; i++) nl->rstep[i] = (int)s->steps;
     nl->rc = s->rc;
     nl->skin = skin;
     nl->w = w;
@@ -693,6 +720,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     /* The cell list of this build (of the references) stays for the
      * repairs: every slot its own handle. */
     nl->pb_ok = 0;
+    nl->rerefd = 0;
     if (n + ST_NL_PB_EXTRA > nl->hcap) {
         long hc = st_next_cap(nl->hcap, n + ST_NL_PB_EXTRA, 64);
         if (st_grow((void **)&nl->hslot, sizeof(int), hc)) return 0;
@@ -700,6 +728,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     }
     if (!nl->xh && st_grow((void **)&nl->xh, sizeof(int), ST_NL_PB_EXTRA)) return 0;
     for (int i = 0; i < n; i++) nl->hslot[i] = nl->shandle[i] = i;
+    memcpy(nl->bref, pos, 3 * sizeof(double) * (size_t)n);
+    nl->nhb = n;
     nl->nh = n;
     nl->nxh = 0;
     nl->pb_rl = rl;
@@ -731,15 +761,18 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
  *     rc + h_b + h_c of it joins the buffer (brute force, or a cell list).
  *  4. In: the buffer sorted by (row, entry), merged into the rows (repeats
  *     dropped).
+ * And RR (below): when the validity test fails, the cells near their
+ * allowance take fresh references, each with a search like a newborn's.
  * The result satisfies the list's invariant (every pair within rc + h_i +
- * h_j at the references, rows ascending), so the forces are the same bits as
- * after a fresh build. Falls back to a rebuild (returns 0) when many slots
- * changed (the locality sort), a cell moved beyond its allowance, or the
- * garbage outgrew half the live entries. O(n) to find the changes and check
- * the allowances, plus O(row) per changed pair. */
+ * h_j at the references, rows ascending; extra pairs allowed), so the forces
+ * are the same bits as after a fresh build. Falls back to a rebuild
+ * (returns 0) when many slots changed (the locality sort), a cell moved
+ * beyond its allowance and RR cannot take it, or the garbage outgrew half
+ * the live entries. O(n) to find the changes and check the allowances, plus
+ * O(row) per changed pair. */
 
-#define REPAIR_MAX 4096 /* changed slots beyond which a rebuild is cheaper */
 #define REPAIR_GONE 512 /* cells that left, beyond which a rebuild */
+#define REPAIR_DRIFT 0.5 /* RR: how far a reference may move from the build's, CD */
 
 /* Delete v from row r (ascending) if it is there: 1 if it was. */
 static int row_delete(st_nlist *nl, int r, int v) {
@@ -757,7 +790,22 @@ static int row_delete(st_nlist *nl, int r, int v) {
 
 /* Merge the m entries v (any order) into row r, repeats dropped; the row
  * moves to the end of the array when they do not fit. -1: out of memory. */
-static int row_merge(st_nlist *nl, int r, const int *v, int m) {
+static int row_merge(st_nlist *nl, int r, int *v, int m) {
+    { /* the entries already in the row (ascending) left out: they need no room */
+        const int *a = nl->nbr + nl->start[r];
+        const int len = nl->stop[r] - nl->start[r];
+        int k = 0;
+        for (int q = 0; q < m; q++) {
+            int lo = 0, hi = len;
+            while (lo < hi) {
+                int mid = (lo + hi) >> 1;
+                if (a[mid] < v[q]) lo = mid + 1;
+                else hi = mid;
+            }
+            if (lo == len || a[lo] != v[q]) v[k++] = v[q];
+        }
+        if (!(m = k)) return 0;
+    }
     int c = nl->stop[r] - nl->start[r];
     if (c + m > nl->lim[r] - nl->start[r]) {
         long cap = c + m + ST_NL_SLACK, at = nl->len;
@@ -835,6 +883,108 @@ static int bin_at(const st_nlist *nl, const double *r) {
         }                                                                                                   \
     } while (0)
 
+/* RR (re-referencing). When the validity test fails, the few cells near
+ * their allowance (excess above -REPAIR_TAU) take their positions now as
+ * references, with at least skin/2 as allowance, and a search of their own
+ * like a newborn's; every other cell's excess is then at most -REPAIR_TAU,
+ * so the list is valid again without a rebuild. The list's invariant holds
+ * for the new references (every pair within rc + h_i + h_j listed); the
+ * cells' old pairs stay in the rows as extra candidates (the kernel decides
+ * by distance), so the forces are the same bits. A rebuild instead when
+ * more than ST_NL_RR cells qualify, when one is a newborn, when a
+ * reference would move more than REPAIR_DRIFT from where the cell sits in
+ * the build's cell list (whose searches then miss nothing), or without
+ * that cell list. Over a 100 x 100 CD tissue one list lives ~3x as many
+ * steps (docs/performance.md, tenth pass). */
+
+/* The new allowance of a re-referenced cell k. */
+static double rr_allowance(const st_nlist *nl, int k) {
+    double hm = 0.5 * nl->skin;
+    return nl->h[k] > hm ? nl->h[k] : hm;
+}
+
+/* RR's cells: the m slots rr (ascending) that the validity pass found
+ * within REPAIR_TAU of their allowance; how many (all of them), or -1 when
+ * a rebuild is needed instead. */
+static int near_allowance(const st_sim *s, const double *pos, const int *rr, int m) {
+    const st_nlist *nl = &s->nl;
+    const double R = nl->rc + 2 * (ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin);
+    if (nl->no_reref || !nl->pb_ok || (int)ceil((R + 3 * REPAIR_DRIFT) / nl->pb_rl) > 2) return -1;
+    const double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d;
+    for (int q = 0; q < m; q++) {
+        int k = rr[q], hk = nl->shandle[k];
+        if (hk >= nl->nhb) return -1; /* a newborn (not in the build's cell list) */
+        const double *b = nl->bref + 3 * hk;
+        double dx = st_min_image(pos[3 * k] - b[0], w, iw), dy = st_min_image(pos[3 * k + 1] - b[1], d, id_),
+               dz = pos[3 * k + 2] - b[2];
+        if (!(dx * dx + dy * dy + dz * dz <= REPAIR_DRIFT * REPAIR_DRIFT)) return -1;
+    }
+    return m;
+}
+
+/* The pairs (b, a) of a newborn or RR's cell b (its slot now) with every
+ * cell a within rc + h_b + h_a of b's reference, into the pair buffer,
+ * through the build's cell list: the cells' positions then (single
+ * precision, bin order, as the build's scan reads them) within that bound
+ * plus REPAIR_DRIFT (how far a reference may have moved since) and a
+ * margin for the rounding, by the build's vectorised scan; then exactly, at
+ * the references. The cells born since the build: exactly, one by one.
+ * hmax: the largest allowance. -1: out of memory. */
+static int search_new(st_nlist *nl, int b, int reach, double hmax, long *nx, const double *rold, double hold, int now) {
+    const double *ref = nl->ref, *h = nl->h, *rb = ref + 3 * b;
+    const double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d, rc = nl->rc;
+    const float *bpx = (const float *)nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap, *bph = bpz + nl->cap;
+    const double big = nl->bp_big > fabs(rb[2]) ? nl->bp_big : fabs(rb[2]);
+    const float geo[8] = {(float)w, (float)d, (float)iw, (float)id_,
+                          (float)(rc + h[b] + hmax + REPAIR_DRIFT + 1e-4 + 1e-5 * big), 0, 0, 0};
+    int nbs[125], cx, cy, cz;
+    bin_coords(nl, bin_at(nl, rb), &cx, &cy, &cz);
+    const int m = around(nl, cx, cy, cz, reach, nbs);
+    if (!scan) scan = scan_pick();
+#define NEW_PAIR(a)                                                                                  \
+    do {                                                                                             \
+        double dx = st_min_image(ref[3 * (a)] - rb[0], w, iw), dy = st_min_image(ref[3 * (a) + 1] - rb[1], d, id_), \
+               dz = ref[3 * (a) + 2] - rb[2], r = rc + h[b] + h[a];                                  \
+        const double d2 = dx * dx + dy * dy + dz * dz;                                               \
+        if (!rold) {                                                                                 \
+            if (d2 < r * r && add_extra(nl, nx, b, (a))) return -1;                                  \
+        } else { /* RR: the pair at the old reference (listed if a kept its own reference) */       \
+            dx = st_min_image(ref[3 * (a)] - rold[0], w, iw), dy = st_min_image(ref[3 * (a) + 1] - rold[1], d, id_); \
+            dz = ref[3 * (a) + 2] - rold[2];                                                         \
+            const double o2 = dx * dx + dy * dy + dz * dz, ro = rc + hold + h[a];                     \
+            const int kept = nl->rstep[a] != now;                                                    \
+            if (d2 < r * r) {                                                                        \
+                if (!(kept && o2 < (ro - 1e-9) * (ro - 1e-9)) && add_extra(nl, nx, b, (a))) return -1; \
+            } else if (o2 < (ro + REPAIR_TAU) * (ro + REPAIR_TAU)) /* not needed any more */        \
+                row_delete(nl, b < (a) ? b : (a), b < (a) ? (a) : b);                                \
+        }                                                                                            \
+    } while (0)
+    for (int k = 0; k < m;) {
+        int k1 = k + 1; /* a run of consecutive bins: one range of bin_cells */
+        while (k1 < m && nbs[k1] == nbs[k1 - 1] + 1) k1++;
+        const int lo = nl->bin_start[nbs[k]], e1 = nl->bin_start[nbs[k1 - 1] + 1];
+        k = k1;
+        if (lo == e1) continue;
+        if (e1 - lo + 16 > nl->scap) {
+            long c = st_next_cap(nl->scap, e1 - lo + 16, 1024);
+            if (st_grow((void **)&nl->sbuf, sizeof(int), c)) return -1;
+            nl->scap = c;
+        }
+        long c = scan(bpx, bpy, bpz, bph, nl->bin_cells, lo, e1, -1, (float)rb[0], (float)rb[1], (float)rb[2], geo,
+                      nl->sbuf);
+        for (long q = 0; q < c; q++) {
+            int a = nl->hslot[nl->sbuf[q]];
+            if (a >= 0 && a != b) NEW_PAIR(a);
+        }
+    }
+    for (int e = 0; e < nl->nxh; e++) {
+        int a = nl->hslot[nl->xh[e]];
+        if (a >= 0 && a != b) NEW_PAIR(a);
+    }
+#undef NEW_PAIR
+    return 0;
+}
+
 /* Valid for pos, possibly after the repair: 1; a rebuild is needed: 0. */
 int st_nlist_update(st_sim *s, const double *pos) {
     st_nlist *nl = &s->nl;
@@ -851,11 +1001,20 @@ int st_nlist_update(st_sim *s, const double *pos) {
     int bad = 0;
     double e1 = -INFINITY, e2 = -INFINITY;
     chg_t ch = {cn, 0, LIM};
-    excess_pass(nl, pos, id, mn, 1, &e1, &e2, &bad, &ch);
-    if (no == n && ch.n == 0) return !bad && e1 + e2 < 0; /* the same cells: st_nlist_valid */
+    int rr[ST_NL_RR], nrr = 0;
+    chg_t near = {rr, 0, ST_NL_RR};
+    excess_pass(nl, pos, id, mn, 1, &e1, &e2, &bad, &ch, &near);
+    if (no == n && ch.n == 0 && (bad || e1 + e2 < 0)) return !bad; /* the same cells: st_nlist_valid */
     if (bad || ch.n > LIM) return 0;
     if (nl->no_repair || nl->garbage > (nl->len - nl->garbage) / 2) return 0;
     if (st_nlist_reserve(nl, n > no ? n : no)) return 0; /* before taking pointers into the arrays */
+    if (!nl->rtmp && st_grow((void **)&nl->rtmp, 9 * sizeof(double), REPAIR_MAX)) return 0; /* step 3, RR */
+    /* 0. The test failed: the cells near their allowance get fresh
+     * references instead of a rebuild (below: RR). */
+    if (!(e1 + e2 < 0)) {
+        if (near.n > near.cap || (nrr = near_allowance(s, pos, rr, near.n)) < 0) return 0;
+        e1 = e2 = -REPAIR_TAU; /* every other unchanged cell's excess is at most that */
+    }
     long long *rid = nl->ref_id;
     /* 1. Changed slots: new slots whose id is not the old one, and old ones. */
     ncn = nco = ch.n;
@@ -868,8 +1027,8 @@ int st_nlist_update(st_sim *s, const double *pos) {
         if (nco >= LIM) return 0;
         co[nco++] = a;
     }
-    if (ncn == 0 && nco == 0) return 0; /* same cells: a cell moved too far */
-    if (ncn > n / 4 + 8) return 0;      /* e.g. after the locality sort */
+    if (ncn == 0 && nco == 0 && nrr == 0) return 0; /* same cells: a cell moved too far */
+    if (ncn + nrr > n / 4 + 8 || ncn + nrr > LIM) return 0; /* e.g. after the locality sort */
     int *map = nl->map; /* old slot -> new slot, -1: gone */
     for (int a = 0; a < no; a++) map[a] = a < n ? a : -1;
     for (int q = 0; q < nco; q++) map[co[q]] = -1;
@@ -880,6 +1039,10 @@ int st_nlist_update(st_sim *s, const double *pos) {
             if (rid[co[q]] == id[b]) found = co[q];
         src[p] = found;
         if (found >= 0) map[found] = b;
+    }
+    for (int q = 0; q < nrr; q++) { /* RR: in their own slots, a new reference each (src -2) */
+        cn[ncn] = rr[q];
+        src[ncn++] = -2;
     }
     double *ref = nl->ref, *h = nl->h, hfast = ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin;
     const double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d, rc = nl->rc;
@@ -900,7 +1063,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     } while (0)
         for (int p = 0; p < ncn; p++) {
             int b = cn[p], o = src[p];
-            double dx = 0, dy = 0, dz = 0, hh = hfast;
+            double dx = 0, dy = 0, dz = 0, hh = o == -2 ? rr_allowance(nl, b) : hfast;
             if (o >= 0) {
                 dx = pos[3 * b] - ref[3 * o], dy = pos[3 * b + 1] - ref[3 * o + 1], dz = pos[3 * b + 2] - ref[3 * o + 2];
                 hh = h[o];
@@ -927,10 +1090,17 @@ int st_nlist_update(st_sim *s, const double *pos) {
             memcpy(gone + 3 * ngone++, ref + 3 * c, 3 * sizeof(double));
         }
     }
+    /* RR: the old references and allowances (for search_new's clean-up). */
+    double *rold = nl->rtmp + 5 * REPAIR_MAX; /* past step 3's scratch (4 ncn doubles and ncn ints) */
+    for (int q = 0; q < nrr; q++) {
+        int k = rr[q];
+        memcpy(rold + 4 * q, ref + 3 * k, 3 * sizeof(double));
+        rold[4 * q + 3] = h[k];
+    }
     /* 3. Moved cells keep their references and allowances; newborns start
      * here. (Through scratch: a cell may move into a slot another left.) */
     {
-        double *tmp = nl->bpos; /* build scratch, 3 cap doubles */
+        double *tmp = nl->rtmp; /* repair scratch (bpos keeps the build's positions) */
         for (int p = 0; p < ncn; p++) {
             int o = src[p];
             tmp[3 * p] = o >= 0 ? ref[3 * o] : pos[3 * cn[p]];
@@ -938,9 +1108,12 @@ int st_nlist_update(st_sim *s, const double *pos) {
             tmp[3 * p + 2] = o >= 0 ? ref[3 * o + 2] : pos[3 * cn[p] + 2];
         }
         double *th = tmp + 3 * ncn;
-        for (int p = 0; p < ncn; p++) th[p] = src[p] >= 0 ? h[src[p]] : hfast;
+        for (int p = 0; p < ncn; p++) th[p] = src[p] >= 0 ? h[src[p]] : (src[p] == -2 ? rr_allowance(nl, cn[p]) : hfast);
+        int *ts = (int *)(th + ncn);
+        for (int p = 0; p < ncn; p++) ts[p] = src[p] >= 0 ? nl->rstep[src[p]] : (int)s->steps;
         for (int p = 0; p < ncn; p++) {
             int b = cn[p];
+            nl->rstep[b] = ts[p];
             memcpy(ref + 3 * b, tmp + 3 * p, 3 * sizeof(double));
             h[b] = th[p];
             rid[b] = id[b];
@@ -949,7 +1122,9 @@ int st_nlist_update(st_sim *s, const double *pos) {
     /* Rows of the new slots beyond the old ones start empty, with no room. */
     for (int b = no; b < n; b++) nl->start[b] = nl->stop[b] = nl->lim[b] = (int)nl->len;
     int nborn = 0;
-    for (int p = 0; p < ncn; p++) nborn += src[p] < 0;
+    for (int p = 0; p < ncn; p++) nborn += src[p] == -1;
+    nl->rerefs += nrr;
+    nl->rerefd |= nrr > 0;
     /* The build's cell list follows the cells to their new slots: a moved
      * cell's handle goes along, one that left is -1, a newborn takes a new
      * handle (born since the build: searched by brute force). */
@@ -957,7 +1132,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     nl->pb_ok = 0;
     if (pb) {
         int *th = nl->xstart; /* build scratch (cap + 1 ints) */
-        for (int p = 0; p < ncn; p++) th[p] = src[p] >= 0 ? nl->shandle[src[p]] : -1;
+        for (int p = 0; p < ncn; p++) th[p] = src[p] >= 0 ? nl->shandle[src[p]] : (src[p] == -2 ? nl->shandle[cn[p]] : -1);
         for (int q = 0; q < nco; q++) nl->hslot[nl->shandle[co[q]]] = map[co[q]];
         for (int p = 0; p < ncn; p++) {
             int hh = th[p];
@@ -977,8 +1152,16 @@ int st_nlist_update(st_sim *s, const double *pos) {
      * rc + skin), or else a cell list of the new references. */
     const double R = rc + 2 * hfast;
     const int mo = n < no ? n : no;
-    const int reach = pb ? (int)ceil(R / nl->pb_rl) : 0;
-    int use_bins = nl->bins_force || (long)(nco + nborn) * n > 32L * 4096, use_pb = use_bins && pb && reach <= 2;
+    const int reach = pb ? (int)ceil((nl->rerefd ? R + 3 * REPAIR_DRIFT : R) / nl->pb_rl) : 0;
+    int use_bins = nl->bins_force || (long)(nco + nborn + nrr) * n > 32L * 4096, use_pb = use_bins && pb && reach <= 2;
+    /* RR: a listed pair (a, c) was within R of the references then; each of
+     * them has since moved its reference by at most 2 REPAIR_DRIFT (both
+     * stay within REPAIR_DRIFT of where they were at the build), so rows
+     * holding c are searched within R + 4 REPAIR_DRIFT, which the build's
+     * cell list covers (near_allowance checks its reach) but a fresh one of
+     * width R does not. */
+    const double RO = nl->rerefd ? R + 4 * REPAIR_DRIFT : R;
+    if (nl->rerefd && use_bins && !use_pb) return 0;
     if (use_bins && !use_pb) {
         if (st_nlist_bins(nl, s->P, ref, n, R)) return 0;
         pb = 0;
@@ -994,7 +1177,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     if (a < c && a < mo && map[a] == a) {                                                                           \
         double dx = ref[3 * a] - rc3[0], dy = ref[3 * a + 1] - rc3[1], dz = ref[3 * a + 2] - rc3[2];                \
         MIN_IMAGE(dx, dy);                                                                                          \
-        if (dx * dx + dy * dy + dz * dz < R * R && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;     \
+        if (dx * dx + dy * dy + dz * dz < RO * RO && row_delete(nl, a, c) && add_extra(nl, &nx, a, c)) return 0;   \
     }
         if (use_pb) FOR_NEAR_PB(nl, rc3, reach, OUT_PAIR);
         else FOR_NEAR(nl, use_bins, bin_at(nl, rc3), mo, OUT_PAIR);
@@ -1011,8 +1194,10 @@ int st_nlist_update(st_sim *s, const double *pos) {
         }
         nx = w2;
     }
-    /* Newborns' pairs, against every cell (other newborns too; new slots). */
-    if (nborn)
+    /* Newborns' pairs, against every cell (other newborns too; new slots);
+     * and RR's, around their new references (their old pairs stay: extra
+     * candidates, repeats dropped by the merge). */
+    if (nborn + nrr)
         for (int p = 0; p < ncn; p++) {
             if (src[p] >= 0) continue;
             int b = cn[p];
@@ -1024,7 +1209,12 @@ int st_nlist_update(st_sim *s, const double *pos) {
         double r = rc + h[b] + h[a];                                                               \
         if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, a)) return 0;             \
     }
-            if (use_pb) FOR_NEAR_PB(nl, rb, reach, BORN_PAIR);
+            if (pb && reach <= 2 && nl->bp_cap == nl->cap) { /* (vectorised: cheaper than brute force even on small tissues) */
+                const int rq = p - (ncn - nrr); /* RR's are the last nrr of cn */
+                if (search_new(nl, b, reach, hfast, &nx, src[p] == -2 ? rold + 4 * rq : NULL, src[p] == -2 ? rold[4 * rq + 3] : 0,
+                               (int)s->steps))
+                    return 0;
+            } else if (use_pb) FOR_NEAR_PB(nl, rb, reach, BORN_PAIR);
             else FOR_NEAR(nl, use_bins, nl->cell_bin[b], n, BORN_PAIR);
 #undef BORN_PAIR
         }

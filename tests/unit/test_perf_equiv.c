@@ -658,6 +658,72 @@ static void check_adh_table(void) {
     dp_alpha = 0.02;
 }
 
+/* The list as the last force evaluation used it (at s->pnew: forward
+ * Euler's positions then): every entry a cell above its row, and every pair
+ * closer than rc listed. O(n^2). Adds to *need, *missing, *stray. */
+static void list_at_last_rhs(const st_sim *s, long *need, long *missing, long *stray) {
+    const st_nlist *nl = &s->nl;
+    const double w = s->P->width, d = s->P->depth, *p = s->pnew, rc2 = s->rc * s->rc;
+    for (int i = 0; i < s->n; i++) {
+        for (int q = nl->start[i]; q < nl->stop[i]; q++) *stray += !(nl->nbr[q] > i && nl->nbr[q] < s->n);
+        for (int j = i + 1; j < s->n; j++) {
+            double dx = p[3 * j] - p[3 * i], dy = p[3 * j + 1] - p[3 * i + 1], dz = p[3 * j + 2] - p[3 * i + 2];
+            dx -= w * rint(dx / w);
+            dy -= d * rint(dy / d);
+            if (dx * dx + dy * dy + dz * dz >= rc2) continue;
+            (*need)++;
+            int lo = nl->start[i], hi = nl->stop[i];
+            while (lo < hi) {
+                int mid = (lo + hi) / 2;
+                if (nl->nbr[mid] < j) lo = mid + 1;
+                else hi = mid;
+            }
+            *missing += !(lo < nl->stop[i] && nl->nbr[lo] == j);
+        }
+    }
+}
+
+/* RR: when the validity test fails, the cells near their allowance take
+ * fresh references (and searches of their own) instead of a rebuild. On a
+ * tiled 40 x 40 CD tissue with events in most steps: the same cells, bit for
+ * bit, as rebuilding every time; far fewer builds; and at the steps that
+ * re-referenced, a list that holds every pair within rc where it was used
+ * and no entry outside the cells. */
+static void check_reref(json_t *snap150) {
+    json_t *tiled = st_snapshot_tile(snap150, 4, 1, NULL);
+    st_sim *r[2] = {NULL, NULL};
+    st_error e = {0};
+    for (int k = 0; k < 2; k++) {
+        if (!(r[k] = st_sim_from_snapshot(tiled, NULL, &e))) break;
+        r[k]->nl.no_reref = k;
+    }
+    if (r[0] && r[1]) {
+        long need = 0, missing = 0, stray = 0, b0 = r[0]->nl.builds, b1 = r[1]->nl.builds;
+        int checks = 0, ok = 1;
+        for (int q = 0; q < 240 && ok; q++) {
+            long rr = r[0]->nl.rerefs;
+            ok = st_sim_step(r[0], 1, NULL, &e) == ST_OK && st_sim_step(r[1], 1, NULL, &e) == ST_OK;
+            if (ok && r[0]->nl.rerefs > rr && r[0]->nl.n == r[0]->n && (q % 7 == 0 || checks == 0) && checks < 4) {
+                list_at_last_rhs(r[0], &need, &missing, &stray);
+                checks++;
+            }
+        }
+        CHECK(ok, "re-referencing: 240 steps (%s)", e.message);
+        CHECK(same_cells(r[0], r[1]) && r[0]->nl.rerefs > 0 && 2 * (r[0]->nl.builds - b0) < r[1]->nl.builds - b1,
+              "tiled 4 x 4, %d cells: re-referenced list (%ld cells re-referenced, %ld builds) and rebuilt list (%ld "
+              "builds): identical cells after 240 steps",
+              r[0]->n, r[0]->nl.rerefs, r[0]->nl.builds - b0, r[1]->nl.builds - b1);
+        CHECK(checks > 0 && need > 0 && missing == 0 && stray == 0,
+              "re-referenced list, at %d steps that re-referenced: all %ld pairs within rc listed (%ld missing), no "
+              "entry outside the cells (%ld)",
+              checks, need, missing, stray);
+    } else
+        CHECK(0, "re-referencing: restore (%s)", e.message);
+    st_sim_free(r[0]);
+    st_sim_free(r[1]);
+    json_decref(tiled);
+}
+
 /* The per-step scans run their exact passes only over the chunks of
  * st_scan_chunk cells whose vectorised check finds work there. On a tiled
  * 40 x 40 CD tissue (about 70 chunks of 256), with the rotational force, in
@@ -749,6 +815,7 @@ int main(void) {
         check_repair_tiled(snap150, 0);
         check_repair_tiled(snap150, 1);
         check_scan_chunks(snap150);
+        check_reref(snap150);
         json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
