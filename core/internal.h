@@ -175,9 +175,9 @@ typedef struct st_nlist {
     double *bref;            /* 3 cap: the references at the build, by handle (where the cell sits in that cell list) */
     long rerefs;             /* cells given a fresh reference instead of a rebuild (diagnostics) */
     int *rstep;              /* cap: the step at which each cell took its reference */
-    int bp_cap;              /* cap when bpos last held the build's positions in bin order (single precision) */
+    int bp_cap;              /* cap at the last build: bpos holds its positions in bin order (single precision), cap-strided */
     float bp_big;            /* the largest |coordinate| then (their rounding) */
-    double *rtmp;            /* repair scratch: 9 x 4096 doubles (neighbours.c) */
+    double *rtmp;            /* repair scratch (neighbours.c: step 3 and RR's old references) */
     int *sbuf;               /* repair scratch: a search's candidates (scap) */
     long scap;
     int rerefd;              /* cells have had fresh references since the build */

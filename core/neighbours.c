@@ -80,7 +80,7 @@ void st_nlist_free(st_nlist *nl) {
 size_t st_nlist_memory(const st_nlist *nl) {
     /* per cell: ref, ref_id, start, stop, lim, bin_cells, cell_bin, bpos, h, xstart, map, shandle, bref, rstep */
     return (size_t)nl->cap * (3 * 8 + 8 + 4 + 4 + 4 + 4 + 4 + 3 * 8 + 8 + 4 + 4 + 4 + 3 * 8 + 4) + (size_t)nl->ecap * 4 +
-           (nl->rtmp ? (size_t)9 * REPAIR_MAX * 8 : 0) + (size_t)nl->scap * 4 + /* the repair's scratch */
+           (nl->rtmp ? (size_t)(5 * REPAIR_MAX + 4 * ST_NL_RR) * 8 : 0) + (size_t)nl->scap * 4 + /* the repair's scratch */
            (size_t)nl->hcap * 4 + (nl->xh ? (size_t)ST_NL_PB_EXTRA * 4 : 0) +
            (size_t)nl->bins_cap * 4 + (size_t)nl->kcap * ST_NL_KCOLS * 8 + (size_t)nl->xcap * 4 + (size_t)nl->xrcap * 4 +
            (size_t)nl->fecap * 8 + (size_t)nl->wcap * 8; /* parallel */
@@ -933,7 +933,7 @@ static int near_allowance(const st_sim *s, const double *pos, const int *rr, int
 static int search_new(st_nlist *nl, int b, int reach, double hmax, long *nx, const double *rold, double hold, int now) {
     const double *ref = nl->ref, *h = nl->h, *rb = ref + 3 * b;
     const double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d, rc = nl->rc;
-    const float *bpx = (const float *)nl->bpos, *bpy = bpx + nl->cap, *bpz = bpy + nl->cap, *bph = bpz + nl->cap;
+    const float *bpx = (const float *)nl->bpos, *bpy = bpx + nl->bp_cap, *bpz = bpy + nl->bp_cap, *bph = bpz + nl->bp_cap;
     const double big = nl->bp_big > fabs(rb[2]) ? nl->bp_big : fabs(rb[2]);
     const float geo[8] = {(float)w, (float)d, (float)iw, (float)id_,
                           (float)(rc + h[b] + hmax + REPAIR_DRIFT + 1e-4 + 1e-5 * big), 0, 0, 0};
@@ -1008,7 +1008,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
     if (bad || ch.n > LIM) return 0;
     if (nl->no_repair || nl->garbage > (nl->len - nl->garbage) / 2) return 0;
     if (st_nlist_reserve(nl, n > no ? n : no)) return 0; /* before taking pointers into the arrays */
-    if (!nl->rtmp && st_grow((void **)&nl->rtmp, 9 * sizeof(double), REPAIR_MAX)) return 0; /* step 3, RR */
+    if (!nl->rtmp && st_grow((void **)&nl->rtmp, sizeof(double), 5 * REPAIR_MAX + 4 * ST_NL_RR)) return 0; /* step 3, RR */
     /* 0. The test failed: the cells near their allowance get fresh
      * references instead of a rebuild (below: RR). */
     if (!(e1 + e2 < 0)) {
@@ -1209,13 +1209,13 @@ int st_nlist_update(st_sim *s, const double *pos) {
         double r = rc + h[b] + h[a];                                                               \
         if (dx * dx + dy * dy + dz * dz < r * r && add_extra(nl, &nx, b, a)) return 0;             \
     }
-            if (pb && reach <= 2 && nl->bp_cap == nl->cap) { /* (vectorised: cheaper than brute force even on small tissues) */
+            if (pb && reach <= 2) { /* (vectorised: cheaper than brute force even on small tissues) */
                 const int rq = p - (ncn - nrr); /* RR's are the last nrr of cn */
                 if (search_new(nl, b, reach, hfast, &nx, src[p] == -2 ? rold + 4 * rq : NULL, src[p] == -2 ? rold[4 * rq + 3] : 0,
                                (int)s->steps))
                     return 0;
-            } else if (use_pb) FOR_NEAR_PB(nl, rb, reach, BORN_PAIR);
-            else FOR_NEAR(nl, use_bins, nl->cell_bin[b], n, BORN_PAIR);
+            } else
+                FOR_NEAR(nl, use_bins, nl->cell_bin[b], n, BORN_PAIR);
 #undef BORN_PAIR
         }
 #undef MIN_IMAGE
