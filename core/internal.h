@@ -180,6 +180,7 @@ typedef struct st_nlist {
     double *rtmp;            /* repair scratch (neighbours.c: step 3 and RR's old references) */
     int *sbuf;               /* repair scratch: a search's candidates (scap) */
     long scap;
+    int hn;                  /* slots whose ref, ref_id and rstep are a history for the next build's allowances */
     int rerefd;              /* cells have had fresh references since the build */
     int no_reref;            /* tests: rebuild when the validity test fails instead of re-referencing */
     double *bpos;            /* 3n: positions in bin order (build scratch) */

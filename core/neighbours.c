@@ -568,7 +568,7 @@ static void rows_chunk(void *ctx, int c, int thread) {
 int st_nlist_build(st_sim *s, const double *pos, double skin) {
     st_nlist *nl = &s->nl;
     const st_params *p = s->P;
-    int n = s->n, old_n = nl->n;
+    int n = s->n, old_n = nl->hn; /* the slots whose references are history (the locality sort keeps them) */
     nl->n = -1;
     double rc = s->rc, rl = rc + skin, w = p->width, d = p->depth;
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
@@ -714,7 +714,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     nl->skin = skin;
     nl->w = w;
     nl->d = d;
-    nl->n = n;
+    nl->n = nl->hn = n;
     nl->builds++;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     /* The cell list of this build (of the references) stays for the
@@ -1228,7 +1228,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
             if (m == 0 || vb[m - 1] != nl->xbuf[2 * e + 1]) vb[m++] = nl->xbuf[2 * e + 1];
         if (row_merge(nl, r, vb, m)) return 0;
     }
-    nl->n = n;
+    nl->n = nl->hn = n;
     nl->repairs++;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     /* The kernel's scratch: only the blocks whose rows grew (those merged

@@ -45,6 +45,15 @@ int st_cells_sort(st_sim *s) {
     permute(s->sib, sizeof(int), n, perm, tmp);
     for (int k = 0; k < n; k++)
         if (s->sib[k] >= 0) s->sib[k] = inv[s->sib[k]];
-    nl->n = -1; /* the list refers to the old slots */
+    /* The list's references go along as the history its next build judges
+     * the cells' movement by (neighbours.c); the list itself refers to the
+     * old slots. */
+    if (nl->hn == n) {
+        permute(nl->ref, 3 * sizeof(double), n, perm, tmp);
+        permute(nl->ref_id, sizeof(long long), n, perm, tmp);
+        permute(nl->rstep, sizeof(int), n, perm, tmp);
+    } else
+        nl->hn = 0;
+    nl->n = -1;
     return 0;
 }
