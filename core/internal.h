@@ -183,7 +183,8 @@ typedef struct st_nlist {
     int hn;                  /* slots whose ref, ref_id and rstep are a history for the next build's allowances */
     int rerefd;              /* cells have had fresh references since the build */
     int no_reref;            /* tests: rebuild when the validity test fails instead of re-referencing */
-    double *bpos;            /* 3n: positions in bin order (build scratch) */
+    double *bpos;            /* 3 cap doubles: the last build's positions and allowances in bin order (single precision,
+                              * bp_cap-strided), which the repair's searches read */
     double *kbuf;            /* kernel scratch: ST_NL_KCOLS x kcap doubles */
     long kcap;
     long builds;             /* rebuilds so far (diagnostics) */

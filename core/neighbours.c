@@ -775,13 +775,18 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
 #define REPAIR_DRIFT 0.5 /* RR: how far a reference may move from the build's, CD */
 
 /* Delete v from row r (ascending) if it is there: 1 if it was. */
-static int row_delete(st_nlist *nl, int r, int v) {
-    int *a = nl->nbr, lo = nl->start[r], hi = nl->stop[r], e = hi;
+/* The first entry of a[lo .. hi) (ascending) that is not below v. */
+static inline int lower_bound(const int *a, int lo, int hi, int v) {
     while (lo < hi) {
         int mid = (lo + hi) >> 1;
         if (a[mid] < v) lo = mid + 1;
         else hi = mid;
     }
+    return lo;
+}
+
+static int row_delete(st_nlist *nl, int r, int v) {
+    int *a = nl->nbr, e = nl->stop[r], lo = lower_bound(a, nl->start[r], e, v);
     if (lo == e || a[lo] != v) return 0;
     memmove(a + lo, a + lo + 1, sizeof(int) * (size_t)(e - lo - 1));
     nl->stop[r] = e - 1;
@@ -792,17 +797,11 @@ static int row_delete(st_nlist *nl, int r, int v) {
  * moves to the end of the array when they do not fit. -1: out of memory. */
 static int row_merge(st_nlist *nl, int r, int *v, int m) {
     { /* the entries already in the row (ascending) left out: they need no room */
-        const int *a = nl->nbr + nl->start[r];
-        const int len = nl->stop[r] - nl->start[r];
+        const int *a = nl->nbr, b0 = nl->start[r], b1 = nl->stop[r];
         int k = 0;
         for (int q = 0; q < m; q++) {
-            int lo = 0, hi = len;
-            while (lo < hi) {
-                int mid = (lo + hi) >> 1;
-                if (a[mid] < v[q]) lo = mid + 1;
-                else hi = mid;
-            }
-            if (lo == len || a[lo] != v[q]) v[k++] = v[q];
+            int lo = lower_bound(a, b0, b1, v[q]);
+            if (lo == b1 || a[lo] != v[q]) v[k++] = v[q];
         }
         if (!(m = k)) return 0;
     }
