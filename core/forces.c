@@ -592,18 +592,40 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
     const st_box8 box = st_box8_set(P->w, P->d);
     const __m512d rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
     double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
+    /* The rows in order with little free room between them (a build lays a
+     * block's rows back to back; the free room holds cells): copied as one
+     * run, the room included, row i's candidates at start[i] - start[i0] (no
+     * loop exit per row); else row by row, one after another. */
+    const long base = start[i0], span = stop[i1 - 1] - base;
+    long gap = span;
+    int flat = 1;
+    for (int i = i0; i < i1; i++) {
+        flat &= i == i0 || start[i] >= stop[i - 1];
+        gap -= stop[i] - start[i];
+    }
+    flat &= gap <= ST_NL_GAPMAX && span + 8 <= K;
     long g = 0;
-    for (int i = i0; i < i1; i++) /* the rows one after another */
-        for (long k = start[i]; k < stop[i]; k++, g++) {
-            const double *pj = pos + 3 * nbr[k];
+    if (flat) {
+        const int *restrict run = nbr + base;
+        for (; g < span; g++) {
+            const double *pj = pos + 3 * run[g];
             GX[g] = pj[0];
             GY[g] = pj[1];
             GZ[g] = pj[2];
         }
+    } else
+        for (int i = i0; i < i1; i++) /* the rows one after another */
+            for (long k = start[i]; k < stop[i]; k++, g++) {
+                const double *pj = pos + 3 * nbr[k];
+                GX[g] = pj[0];
+                GY[g] = pj[1];
+                GZ[g] = pj[2];
+            }
     long nr = 0, na = 0;
     R->rb[0] = A->rb[0] = 0;
     g = 0;
     for (int i = i0; i < i1; i++) {
+        if (flat) g = start[i] - base;
         const __m512d xi = _mm512_set1_pd(pos[3 * i]), yi = _mm512_set1_pd(pos[3 * i + 1]),
                       zi = _mm512_set1_pd(pos[3 * i + 2]);
         const __m256i sj = _mm256_set1_epi32(sib[i] > i ? sib[i] : -1);

@@ -460,7 +460,7 @@ static inline int first_after(const int *bc, int e0, int e1, int i) {
  * memory. */
 static int grow_buf(int **buf, long *cap, long need) {
     long c = st_next_cap(*cap, *cap + 1, 4096);
-    c = st_next_cap(c, need + 16 + ST_NL_SLACK, 4096);
+    c = st_next_cap(c, need + 16 + ST_NL_TAIL, 4096);
     if (st_grow((void **)buf, sizeof(int), c)) return -1;
     *cap = c;
     return 0;
@@ -480,9 +480,13 @@ typedef struct {
     long base[ST_PAR_CHUNKS + 1], end[ST_PAR_CHUNKS];
 } rows_job;
 
+/* The last row of a block of ST_SER_BLOCK rows (of n): the block's free
+ * room follows it. */
+static inline int block_tail(int i, int n) { return (i + 1) % ST_SER_BLOCK == 0 || i == n - 1; }
+
 /* Rows i0 .. i1 - 1 of a build: for every i the j > i within rl (the scan),
- * then its extra pairs; sorted, repeats dropped, ST_NL_SLACK free entries
- * after each. Written into *buf from entry len, start/stop/lim its offsets.
+ * then its extra pairs; sorted, repeats dropped; the rows of a block of
+ * ST_SER_BLOCK back to back, ST_NL_TAIL free entries after its last. Written into *buf from entry len, start/stop/lim its offsets.
  * With grow, *buf grows past its capacity *cap (-1 when out of memory);
  * without, *cap is the end of the caller's region and -2 says the rows did
  * not fit. Reads only the job and the build's cell list, writes only its own
@@ -533,16 +537,18 @@ static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap,
             }
             if (lo < 0) continue;
             int e1 = bs[around_b[k1 - 1] + 1];
-            if (len + (e1 - lo) + 16 + ST_NL_SLACK > *cap && (!grow || grow_buf(buf, cap, len + (e1 - lo))))
+            if (len + (e1 - lo) + 16 + ST_NL_TAIL > *cap && (!grow || grow_buf(buf, cap, len + (e1 - lo))))
                 return grow ? -1 : -2;
             len += scan(jb->bpx, jb->bpy, jb->bpz, jb->bph, bc, lo, e1, i, (float)xi, (float)yi, (float)zi, geo, *buf + len);
         }
         int ne = xs[i + 1] - xs[i];
-        if (len + ne + 16 + ST_NL_SLACK > *cap && (!grow || grow_buf(buf, cap, len + ne))) return grow ? -1 : -2;
+        if (len + ne + 16 + ST_NL_TAIL > *cap && (!grow || grow_buf(buf, cap, len + ne))) return grow ? -1 : -2;
         for (int q = xs[i]; q < xs[i + 1]; q++) (*buf)[len++] = xrow[q];
         if (!sorted || ne) len = sort_row(*buf, start[i], len);
         nl->stop[i] = (int)len;
-        len += ST_NL_SLACK; /* room for the repair */
+        if (block_tail(i, jb->n)) { /* room for the repair, shared by the block's rows (row_merge) */
+            for (int q = 0; q < ST_NL_TAIL; q++) (*buf)[len++] = i; /* (a cell: the kernel may read free room) */
+        }
         nl->lim[i] = (int)len;
     }
     return len;
@@ -677,7 +683,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         for (int c = 0; c < jb.nch; c++) {
             long rows = chunk_row(n, c + 1, jb.nch) - chunk_row(n, c, jb.nch);
             long est = nl->cest[c];
-            if (est < rows * (8 + ST_NL_SLACK)) est = rows * (8 + ST_NL_SLACK);
+            if (est < rows * (8 + ST_NL_SLACK) + ST_NL_TAIL) est = rows * (8 + ST_NL_SLACK) + ST_NL_TAIL;
             jb.base[c + 1] = jb.base[c] + est + est / 8 + 1024;
         }
         if (jb.base[jb.nch] + 16 > nl->ecap && grow_entries(nl, jb.base[jb.nch])) return -1;
@@ -694,6 +700,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         if (fit) {
             len = jb.end[jb.nch - 1];
             nl->par_builds++;
+            for (int c = 0; c + 1 < jb.nch; c++) /* what the kernel may read of the unused room: cells */
+                for (long q = jb.end[c]; q < jb.base[c + 1] && q < jb.end[c] + ST_NL_GAPMAX; q++) nl->nbr[q] = 0;
         }
     }
     if (len == -2) {
@@ -743,9 +751,13 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
  * every few steps, and in a 100 x 100 CD tissue in every step; rebuilding the
  * whole list for them, or even re-indexing all of it, would cost as much as
  * the force evaluations in between. The repair edits only the rows that
- * change, in place: every row has free room at its end (ST_NL_SLACK entries
- * after a build), and a row that outgrows its room moves to the end of the
- * array (the old room is garbage until the next build).
+ * change, in place: every row may have free room at its end (a build lays
+ * the rows of a block of ST_SER_BLOCK back to back with ST_NL_TAIL free
+ * entries after the last, so that the kernel copies a block's candidates as
+ * one run); a row that outgrows its room takes it from the rows after it
+ * (they move up into the block's free room), or else moves to the end of
+ * the array (the old room is garbage until the next build). Free room holds
+ * cells (the kernel may read it), never garbage.
  *  1. The changed slots: old slots whose cell left or moved, new slots whose
  *     cell arrived or was born (ids compared in the validity test's pass,
  *     O(n)). Every cell, old or newborn, must be within its allowance of its
@@ -789,13 +801,18 @@ static int row_delete(st_nlist *nl, int r, int v) {
     int *a = nl->nbr, e = nl->stop[r], lo = lower_bound(a, nl->start[r], e, v);
     if (lo == e || a[lo] != v) return 0;
     memmove(a + lo, a + lo + 1, sizeof(int) * (size_t)(e - lo - 1));
+    a[e - 1] = r; /* free room holds the row's own index (the kernel may read it: forces.c) */
     nl->stop[r] = e - 1;
     return 1;
 }
 
-/* Merge the m entries v (any order) into row r, repeats dropped; the row
- * moves to the end of the array when they do not fit. -1: out of memory. */
-static int row_merge(st_nlist *nl, int r, int *v, int m) {
+/* Merge the m entries v (any order) into row r (of nrows), repeats
+ * dropped. When they do not fit its room, the rows after it that lie back
+ * to back (each starting where the room of the one before ends: a block of
+ * a build) move up into the room of the first of them that has enough,
+ * within ST_NL_BORROW rows; else the row moves to the end of the array.
+ * -1: out of memory. */
+static int row_merge(st_nlist *nl, int r, int *v, int m, int nrows) {
     { /* the entries already in the row (ascending) left out: they need no room */
         const int *a = nl->nbr, b0 = nl->start[r], b1 = nl->stop[r];
         int k = 0;
@@ -805,25 +822,42 @@ static int row_merge(st_nlist *nl, int r, int *v, int m) {
         }
         if (!(m = k)) return 0;
     }
-    int c = nl->stop[r] - nl->start[r];
-    if (c + m > nl->lim[r] - nl->start[r]) {
-        long cap = c + m + ST_NL_SLACK, at = nl->len;
-        if (at + cap + 8 > nl->ecap) {
-            long nc = st_next_cap(nl->ecap, at + cap + 8, 4096);
-            if (st_grow((void **)&nl->nbr, sizeof(int), nc)) return -1;
-            nl->ecap = nc;
+    int c = nl->stop[r] - nl->start[r], *start = nl->start, *stop = nl->stop, *lim = nl->lim;
+    if (c + m > lim[r] - start[r]) {
+        const int need = stop[r] + m - lim[r];
+        int t = r + 1;
+        for (; t < nrows && t - r <= ST_NL_BORROW && start[t] == lim[t - 1]; t++)
+            if (lim[t] - stop[t] >= need) break;
+        if (t < nrows && t - r <= ST_NL_BORROW && start[t] == lim[t - 1]) { /* rows r + 1 .. t move up by need */
+            memmove(nl->nbr + start[r + 1] + need, nl->nbr + start[r + 1], sizeof(int) * (size_t)(stop[t] - start[r + 1]));
+            for (int q = r + 1; q <= t; q++) {
+                start[q] += need;
+                stop[q] += need;
+                lim[q] += q < t ? need : 0;
+            }
+            lim[r] += need;
+        } else {
+            long cap = c + m + ST_NL_SLACK, at = nl->len;
+            if (at + cap + 8 > nl->ecap) {
+                long nc = st_next_cap(nl->ecap, at + cap + 8, 4096);
+                if (st_grow((void **)&nl->nbr, sizeof(int), nc)) return -1;
+                nl->ecap = nc;
+            }
+            int *a = nl->nbr;
+            memcpy(a + at, a + start[r], sizeof(int) * (size_t)c);
+            for (long q = at + c; q < at + cap; q++) a[q] = r; /* free room: the row's own index */
+            for (int q = start[r]; q < lim[r]; q++) a[q] = 0; /* garbage: a cell, as free room */
+            nl->garbage += lim[r] - start[r];
+            start[r] = (int)at;
+            stop[r] = (int)at + c;
+            lim[r] = (int)(at + cap);
+            nl->len = at + cap;
         }
-        memcpy(nl->nbr + at, nl->nbr + nl->start[r], sizeof(int) * (size_t)c);
-        nl->garbage += nl->lim[r] - nl->start[r];
-        nl->start[r] = (int)at;
-        nl->stop[r] = (int)at + c;
-        nl->lim[r] = (int)(at + cap);
-        nl->len = at + cap;
     }
     int *a = nl->nbr;
-    long e = nl->stop[r];
+    long e = stop[r];
     for (int q = 0; q < m; q++) a[e++] = v[q];
-    nl->stop[r] = (int)sort_row(a, nl->start[r], e);
+    stop[r] = (int)sort_row(a, start[r], e); /* (repeats dropped leave cells in the free room) */
     return 0;
 }
 
@@ -1083,6 +1117,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
         int c = co[q];
         for (int k = nl->start[c]; k < nl->stop[c]; k++)
             if (add_extra(nl, &nx, c, nl->nbr[k])) return 0;
+        for (int k = nl->start[c]; k < nl->stop[c]; k++) nl->nbr[k] = c < n ? c : 0; /* free room (row_delete) */
         nl->stop[c] = nl->start[c];
         if (map[c] < 0) {
             if (ngone == REPAIR_GONE) return 0;
@@ -1225,7 +1260,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
         int r = nl->xbuf[2 * e], m = 0;
         for (; e < nx && nl->xbuf[2 * e] == r; e++)
             if (m == 0 || vb[m - 1] != nl->xbuf[2 * e + 1]) vb[m++] = nl->xbuf[2 * e + 1];
-        if (row_merge(nl, r, vb, m)) return 0;
+        if (row_merge(nl, r, vb, m, n > no ? n : no)) return 0;
     }
     nl->n = nl->hn = n;
     nl->repairs++;
