@@ -700,8 +700,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
         if (fit) {
             len = jb.end[jb.nch - 1];
             nl->par_builds++;
-            for (int c = 0; c + 1 < jb.nch; c++) /* what the kernel may read of the unused room: cells */
-                for (long q = jb.end[c]; q < jb.base[c + 1] && q < jb.end[c] + ST_NL_GAPMAX; q++) nl->nbr[q] = 0;
+            for (int c = 0; c + 1 < jb.nch; c++) /* the unused room: cells, like all of nbr[0 .. len) */
+                for (long q = jb.end[c]; q < jb.base[c + 1]; q++) nl->nbr[q] = 0;
         }
     }
     if (len == -2) {
@@ -764,8 +764,9 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
  *     reference position, else a rebuild.
  *  2. Out: every pair of a changed old cell c. Its row is emptied; the rows
  *     a < c holding c are found among the cells a whose reference positions
- *     are within rc + 2 max h of c's (a pair is only ever listed that close;
- *     a cell list of the references when there are many), and c is deleted
+ *     are within rc + 2 max h of c's, plus the build's margin (a pair is
+ *     only ever listed that close; a cell list of the references when there
+ *     are many), and c is deleted
  *     from them. The pairs go to a buffer, mapped to the new slots (pairs
  *     with a cell that left are dropped).
  *  3. The moved cells take their reference positions and allowances along;
@@ -936,13 +937,18 @@ static double rr_allowance(const st_nlist *nl, int k) {
     return nl->h[k] > hm ? nl->h[k] : hm;
 }
 
+/* How far beyond rc + h_i + h_j a build may list a pair (its scan's
+ * margin for the single-precision rounding, doubled): the repairs search
+ * that much farther for the rows that hold a cell. */
+static double list_margin(const st_nlist *nl) { return 1e-4 + 2e-5 * nl->bp_big; }
+
 /* RR's cells: the m slots rr (ascending) that the validity pass found
  * within REPAIR_TAU of their allowance; how many (all of them), or -1 when
  * a rebuild is needed instead. */
 static int near_allowance(const st_sim *s, const double *pos, const int *rr, int m) {
     const st_nlist *nl = &s->nl;
     const double R = nl->rc + 2 * (ST_NL_HFAST > 0.5 * nl->skin ? ST_NL_HFAST : 0.5 * nl->skin);
-    if (nl->no_reref || !nl->pb_ok || (int)ceil((R + 3 * REPAIR_DRIFT) / nl->pb_rl) > 2) return -1;
+    if (nl->no_reref || !nl->pb_ok || (int)ceil((R + 3 * REPAIR_DRIFT + list_margin(nl)) / nl->pb_rl) > 2) return -1;
     const double w = nl->w, d = nl->d, iw = 1.0 / w, id_ = 1.0 / d;
     for (int q = 0; q < m; q++) {
         int k = rr[q], hk = nl->shandle[k];
@@ -1117,7 +1123,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
         int c = co[q];
         for (int k = nl->start[c]; k < nl->stop[c]; k++)
             if (add_extra(nl, &nx, c, nl->nbr[k])) return 0;
-        for (int k = nl->start[c]; k < nl->stop[c]; k++) nl->nbr[k] = c < n ? c : 0; /* free room (row_delete) */
+        for (int k = nl->start[c]; k < nl->lim[c]; k++) nl->nbr[k] = c < n ? c : 0; /* free room: cells (row_delete) */
         nl->stop[c] = nl->start[c];
         if (map[c] < 0) {
             if (ngone == REPAIR_GONE) return 0;
@@ -1186,18 +1192,19 @@ int st_nlist_update(st_sim *s, const double *pos) {
      * rc + skin), or else a cell list of the new references. */
     const double R = rc + 2 * hfast;
     const int mo = n < no ? n : no;
-    const int reach = pb ? (int)ceil((nl->rerefd ? R + 3 * REPAIR_DRIFT : R) / nl->pb_rl) : 0;
+    const double eps = list_margin(nl); /* a listed pair may lie up to eps beyond R */
+    const int reach = pb ? (int)ceil(((nl->rerefd ? R + 3 * REPAIR_DRIFT : R) + eps) / nl->pb_rl) : 0;
     int use_bins = nl->bins_force || (long)(nco + nborn + nrr) * n > 32L * 4096, use_pb = use_bins && pb && reach <= 2;
-    /* RR: a listed pair (a, c) was within R of the references then; each of
-     * them has since moved its reference by at most 2 REPAIR_DRIFT (both
-     * stay within REPAIR_DRIFT of where they were at the build), so rows
-     * holding c are searched within R + 4 REPAIR_DRIFT, which the build's
-     * cell list covers (near_allowance checks its reach) but a fresh one of
-     * width R does not. */
-    const double RO = nl->rerefd ? R + 4 * REPAIR_DRIFT : R;
+    /* RR: a listed pair (a, c) was within R + eps of the references then;
+     * each of them has since moved its reference by at most 2 REPAIR_DRIFT
+     * (both stay within REPAIR_DRIFT of where they were at the build), so
+     * rows holding c are searched within R + 4 REPAIR_DRIFT + eps, which the
+     * build's cell list covers (near_allowance checks its reach) but a fresh
+     * one of width R + eps does not. */
+    const double RO = (nl->rerefd ? R + 4 * REPAIR_DRIFT : R) + eps;
     if (nl->rerefd && use_bins && !use_pb) return 0;
     if (use_bins && !use_pb) {
-        if (st_nlist_bins(nl, s->P, ref, n, R)) return 0;
+        if (st_nlist_bins(nl, s->P, ref, n, RO)) return 0;
         pb = 0;
     }
     nl->repairs_binned += use_bins && !use_pb;

@@ -683,6 +683,59 @@ static void list_at_last_rhs(const st_sim *s, long *need, long *missing, long *s
     }
 }
 
+/* Entries of the whole list array, free room and garbage included, that
+ * are not a cell: the kernel copies a block's rows as one run, the free room
+ * between them included, so every entry it may read must be a cell index
+ * (even for positions arrays of exactly n cells). 0 while the list is not
+ * valid for these cells. */
+static long list_not_cells(const st_sim *s) {
+    const st_nlist *nl = &s->nl;
+    long bad = 0;
+    if (nl->n != s->n) return 0;
+    for (long q = 0; q < nl->len; q++) bad += !(nl->nbr[q] >= 0 && nl->nbr[q] < s->n);
+    return bad;
+}
+
+/* The list array stays all cells while the tissue shrinks: a tiled 40 x 40
+ * CD tissue whose sloughing height comes down step by step, so that tens of
+ * cells leave in every step (the slots at the end die, their rows with
+ * them), repaired rather than rebuilt; serial and threaded builds. */
+static void check_list_shrinking(json_t *snap150) {
+    json_t *tiled = st_snapshot_tile(snap150, 4, 1, NULL);
+    st_sim *r[2] = {NULL, NULL};
+    st_error e = {0};
+    for (int k = 0; k < 2; k++) {
+        if (!(r[k] = st_sim_from_snapshot(tiled, NULL, &e))) break;
+        r[k]->nl.par_force = k == 1;
+    }
+    if (r[0] && r[1]) {
+        int ok = st_sim_step(r[0], 20, NULL, &e) == ST_OK && st_sim_step(r[1], 20, NULL, &e) == ST_OK, n0 = r[0]->n,
+            shrank = 0;
+        double top = 0;
+        for (int i = 0; i < r[0]->n; i++) top = r[0]->pos[3 * i + 2] > top ? r[0]->pos[3 * i + 2] : top;
+        long notcell = 0, lists = 0, rep0 = r[0]->nl.repairs;
+        for (int q = 0; q < 60 && ok; q++) {
+            json_t *set = json_pack("{s:f}", "slough.height", top - 0.03 * (q + 1));
+            for (int k = 0; k < 2 && ok; k++) {
+                int n = r[k]->n;
+                ok = st_sim_set(r[k], set, &e) == ST_OK && st_sim_step(r[k], 1, NULL, &e) == ST_OK;
+                shrank += k == 0 && r[k]->n < n;
+                notcell += list_not_cells(r[k]);
+                lists += r[k]->nl.n == r[k]->n;
+            }
+            json_decref(set);
+        }
+        CHECK(ok && shrank > 30 && r[0]->n < n0 - 300 && r[0]->nl.repairs > rep0 + 30 && lists > 100 && notcell == 0,
+              "a shrinking tissue (%d -> %d cells, smaller after %d of 60 steps, %ld repairs): every entry of the "
+              "list array a cell after each step, serial and threaded builds (%ld lists checked, %ld not cells; %s)",
+              n0, r[0]->n, shrank, r[0]->nl.repairs - rep0, lists, notcell, e.message);
+    } else
+        CHECK(0, "shrinking tissue: restore (%s)", e.message);
+    st_sim_free(r[0]);
+    st_sim_free(r[1]);
+    json_decref(tiled);
+}
+
 /* RR: when the validity test fails, the cells near their allowance take
  * fresh references (and searches of their own) instead of a rebuild. On a
  * tiled 40 x 40 CD tissue with events in most steps: the same cells, bit for
@@ -691,18 +744,24 @@ static void list_at_last_rhs(const st_sim *s, long *need, long *missing, long *s
  * and no entry outside the cells. */
 static void check_reref(json_t *snap150) {
     json_t *tiled = st_snapshot_tile(snap150, 4, 1, NULL);
-    st_sim *r[2] = {NULL, NULL};
+    st_sim *r[3] = {NULL, NULL, NULL};
     st_error e = {0};
-    for (int k = 0; k < 2; k++) {
+    for (int k = 0; k < 3; k++) {
         if (!(r[k] = st_sim_from_snapshot(tiled, NULL, &e))) break;
-        r[k]->nl.no_reref = k;
+        r[k]->nl.no_reref = k == 1;
+        r[k]->nl.par_force = k == 2; /* the threaded build's chunk regions (on this thread) */
     }
-    if (r[0] && r[1]) {
-        long need = 0, missing = 0, stray = 0, b0 = r[0]->nl.builds, b1 = r[1]->nl.builds;
+    if (r[0] && r[1] && r[2]) {
+        long need = 0, missing = 0, stray = 0, b0 = r[0]->nl.builds, b1 = r[1]->nl.builds, notcell = 0, lists = 0;
         int checks = 0, ok = 1;
         for (int q = 0; q < 240 && ok; q++) {
             long rr = r[0]->nl.rerefs;
-            ok = st_sim_step(r[0], 1, NULL, &e) == ST_OK && st_sim_step(r[1], 1, NULL, &e) == ST_OK;
+            ok = st_sim_step(r[0], 1, NULL, &e) == ST_OK && st_sim_step(r[1], 1, NULL, &e) == ST_OK &&
+                 st_sim_step(r[2], 1, NULL, &e) == ST_OK;
+            for (int k = 0; k < 3; k += 2) {
+                notcell += list_not_cells(r[k]);
+                lists += r[k]->nl.n == r[k]->n;
+            }
             if (ok && r[0]->nl.rerefs > rr && r[0]->nl.n == r[0]->n && (q % 7 == 0 || checks == 0) && checks < 4) {
                 list_at_last_rhs(r[0], &need, &missing, &stray);
                 checks++;
@@ -717,10 +776,15 @@ static void check_reref(json_t *snap150) {
               "re-referenced list, at %d steps that re-referenced: all %ld pairs within rc listed (%ld missing), no "
               "entry outside the cells (%ld)",
               checks, need, missing, stray);
+        CHECK(lists > 400 && notcell == 0 && r[2]->nl.par_builds > 0,
+              "serial and threaded builds, after each of 240 steps (%ld lists checked, %ld threaded builds): every "
+              "entry of the list array a cell, free room and garbage included (%ld not)",
+              lists, r[2]->nl.par_builds, notcell);
     } else
         CHECK(0, "re-referencing: restore (%s)", e.message);
     st_sim_free(r[0]);
     st_sim_free(r[1]);
+    st_sim_free(r[2]);
     json_decref(tiled);
 }
 
@@ -816,6 +880,7 @@ int main(void) {
         check_repair_tiled(snap150, 1);
         check_scan_chunks(snap150);
         check_reref(snap150);
+        check_list_shrinking(snap150);
         json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
