@@ -486,7 +486,8 @@ static inline int block_tail(int i, int n) { return (i + 1) % ST_SER_BLOCK == 0 
 
 /* Rows i0 .. i1 - 1 of a build: for every i the j > i within rl (the scan),
  * then its extra pairs; sorted, repeats dropped; the rows of a block of
- * ST_SER_BLOCK back to back, ST_NL_TAIL free entries after its last. Written into *buf from entry len, start/stop/lim its offsets.
+ * ST_SER_BLOCK back to back, ST_NL_TAIL free entries after its last.
+ * Written into *buf from entry len, start/stop/lim its offsets.
  * With grow, *buf grows past its capacity *cap (-1 when out of memory);
  * without, *cap is the end of the caller's region and -2 says the rows did
  * not fit. Reads only the job and the build's cell list, writes only its own
@@ -830,7 +831,8 @@ static int row_merge(st_nlist *nl, int r, int *v, int m, int nrows) {
         for (; t < nrows && t - r <= ST_NL_BORROW && start[t] == lim[t - 1]; t++)
             if (lim[t] - stop[t] >= need) break;
         if (t < nrows && t - r <= ST_NL_BORROW && start[t] == lim[t - 1]) { /* rows r + 1 .. t move up by need */
-            memmove(nl->nbr + start[r + 1] + need, nl->nbr + start[r + 1], sizeof(int) * (size_t)(stop[t] - start[r + 1]));
+            int *a = nl->nbr;
+            memmove(a + start[r + 1] + need, a + start[r + 1], sizeof(int) * (size_t)(stop[t] - start[r + 1]));
             for (int q = r + 1; q <= t; q++) {
                 start[q] += need;
                 stop[q] += need;
