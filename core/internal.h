@@ -187,6 +187,8 @@ typedef struct st_nlist {
     long scap;
     int hn;                  /* slots whose ref, ref_id and rstep are a history for the next build's allowances */
     int rerefd;              /* cells have had fresh references since the build */
+    int cold;                /* the build had no history (a new, restored or tiled tissue): every cell skin/2 */
+    long bstep;              /* the step of the build */
     int no_reref;            /* tests: rebuild when the validity test fails instead of re-referencing */
     double *bpos;            /* 3 cap doubles: the last build's positions and allowances in bin order (single precision,
                               * bp_cap-strided), which the repair's searches read */

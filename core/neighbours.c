@@ -591,8 +591,10 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
      * repairs keep alive longer does not make its cells look faster.) Only
      * the fast ones reach beyond rl (= rc + skin): the scan below takes
      * rc + min(h_i + h_j, skin). */
+    int hist = 0;
     for (int i = 0; i < n; i++) {
         int fast = s->sib[i] >= 0, slow = 0;
+        hist += i < old_n && nl->ref_id[i] == s->id[i];
         if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
             double dx = pos[3 * i] - nl->ref[3 * i], dy = pos[3 * i + 1] - nl->ref[3 * i + 1],
                    dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.25 * skin;
@@ -725,6 +727,8 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     nl->d = d;
     nl->n = nl->hn = n;
     nl->builds++;
+    nl->cold = 2 * hist < n;
+    nl->bstep = s->steps;
     nl->version++; /* parallel: the threaded kernel's chunk spans are stale */
     /* The cell list of this build (of the references) stays for the
      * repairs: every slot its own handle. */
@@ -1031,6 +1035,11 @@ int st_nlist_update(st_sim *s, const double *pos) {
     st_nlist *nl = &s->nl;
     const int n = s->n, no = nl->n;
     if (no < 0 || nl->rc != s->rc || nl->skin <= 0 || nl->w != s->P->width || nl->d != s->P->depth) return 0;
+    /* A list built without history gave every cell skin/2 (~15 % more
+     * candidates than the allowances of moving and resting cells): rebuilt
+     * once its cells have moved for ST_NL_LIFE steps, which the build then
+     * judges them by. */
+    if (nl->cold && s->steps - nl->bstep >= ST_NL_LIFE) return 0;
     const long long *id = s->id;
     static const int LIM = REPAIR_MAX;
     int cn[REPAIR_MAX], co[REPAIR_MAX], src[REPAIR_MAX], ncn = 0, nco = 0;

@@ -696,6 +696,38 @@ static long list_not_cells(const st_sim *s) {
     return bad;
 }
 
+/* Candidates per cell of the list now. */
+static double cands_per_cell(const st_sim *s) {
+    long c = 0;
+    for (int i = 0; i < s->n; i++) c += s->nl.stop[i] - s->nl.start[i];
+    return s->n ? (double)c / s->n : 0;
+}
+
+/* A list built without history (a restored, tiled tissue: every cell at
+ * skin/2) is rebuilt ST_NL_LIFE steps later from the cells' movement: most
+ * of them then get the slow allowance and the rows shrink. */
+static void check_cold_list(json_t *snap150) {
+    json_t *tiled = st_snapshot_tile(snap150, 4, 1, NULL);
+    st_error e = {0};
+    st_sim *s = st_sim_from_snapshot(tiled, NULL, &e);
+    int ok = s && st_sim_step(s, 1, NULL, &e) == ST_OK;
+    long b0 = ok ? s->nl.builds : 0;
+    double c0 = ok ? cands_per_cell(s) : 0, c1 = 0;
+    int cold0 = ok && s->nl.cold, early = 0;
+    for (int q = 1; ok && q < ST_NL_LIFE; q++) {
+        ok = st_sim_step(s, 1, NULL, &e) == ST_OK;
+        early += ok && s->nl.builds > b0;
+    }
+    ok = ok && st_sim_step(s, 2, NULL, &e) == ST_OK;
+    if (ok) c1 = cands_per_cell(s);
+    CHECK(ok && cold0 && !early && s->nl.builds > b0 && !s->nl.cold && c1 < 0.95 * c0,
+          "a list built without history (tiled 40 x 40 CD) is rebuilt after %d steps from the cells' movement: %.2f -> "
+          "%.2f candidates per cell (%ld builds; %s)",
+          ST_NL_LIFE, c0, c1, ok ? s->nl.builds - b0 : 0, e.message);
+    st_sim_free(s);
+    json_decref(tiled);
+}
+
 /* The list array stays all cells while the tissue shrinks: a tiled 40 x 40
  * CD tissue whose sloughing height comes down step by step, so that tens of
  * cells leave in every step (the slots at the end die, their rows with
@@ -881,6 +913,7 @@ int main(void) {
         check_scan_chunks(snap150);
         check_reref(snap150);
         check_list_shrinking(snap150);
+        check_cold_list(snap150);
         json_decref(snap150);
     }
     /* Re-indexing after sloughing and division gives the same run, bit for
