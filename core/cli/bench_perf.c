@@ -18,9 +18,10 @@
  * into each tile with new unique ids; dividing pairs stay pairs within their
  * tile; the tiles' cell cycles are put out of phase (st_snapshot_tile), so a
  * base has events in every step, as a real large tissue does. The bases
- * continue under the fill's parameters (pinned), after 4 untimed warm-up
- * steps (the neighbour list's first build), with the cells in the locality
- * sort's bin order, as after a base's first 256 steps.
+ * continue under the fill's parameters (pinned), after 12 untimed warm-up
+ * steps (the neighbour list's first build, which has no history of the
+ * cells' movement, and its rebuild 10 steps later that has), with the cells
+ * in the locality sort's bin order, as after a base's first 256 steps.
  * For each case: cells, pair interactions per step (at the end), steps, wall
  * seconds (and CPU seconds: the machine may be shared), wall seconds per
  * simulated day, cell-steps per wall and per CPU second, and memory:
@@ -125,13 +126,15 @@ static json_t *tile(json_t *snap, int k, double hours, int threads) {
     return out;
 }
 
+#define WARM_STEPS 12 /* untimed: the first list (every cell skin/2) and its rebuild after 10 steps */
+
 /* A tiled base ready to time: sorted, warmed up (NULL on failure). */
 static st_sim *base_sim(json_t *snap, int k, double hours, int threads) {
     json_t *t = tile(snap, k, hours, threads);
     st_error e = {0};
     st_sim *s = t ? st_sim_from_snapshot(t, NULL, &e) : NULL;
     json_decref(t);
-    if (!s || st_sim_sort_cells(s) || st_sim_step(s, 4, NULL, &e)) {
+    if (!s || st_sim_sort_cells(s) || st_sim_step(s, WARM_STEPS, NULL, &e)) {
         cli_fail("bench perf: tiled base", &e);
         st_sim_free(s);
         return NULL;
@@ -270,7 +273,7 @@ static int run_base(json_t *snap, int k, double hours, int threads, result *r) {
             _exit(1);
         }
         /* Warm-up: the first steps build the neighbour list from scratch. */
-        if (s && st_sim_step(s, 4, NULL, &e)) {
+        if (s && st_sim_step(s, WARM_STEPS, NULL, &e)) {
             cli_fail("bench perf: tiled base", &e);
             _exit(1);
         }
