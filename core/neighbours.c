@@ -593,9 +593,9 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
      * rc + min(h_i + h_j, skin). */
     int hist = 0;
     for (int i = 0; i < n; i++) {
-        int fast = s->sib[i] >= 0, slow = 0;
-        hist += i < old_n && nl->ref_id[i] == s->id[i];
-        if (!fast && i < old_n && nl->ref_id[i] == s->id[i]) {
+        int fast = s->sib[i] >= 0, slow = 0, has = i < old_n && nl->ref_id[i] == s->id[i];
+        hist += has;
+        if (!fast && has) {
             double dx = pos[3 * i] - nl->ref[3 * i], dy = pos[3 * i + 1] - nl->ref[3 * i + 1],
                    dz = pos[3 * i + 2] - nl->ref[3 * i + 2], q = 0.25 * skin;
             dx = st_min_image(dx, w, 1.0 / w);
