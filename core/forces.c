@@ -581,6 +581,18 @@ AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d
     _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
 }
 
+/* r_j of the m cells idx into 3 columns (scalar loads: faster than gathers
+ * here). */
+static inline void copy_rj(const double *restrict pos, const int *restrict idx, long m, double *restrict X,
+                           double *restrict Y, double *restrict Z) {
+    for (long k = 0; k < m; k++) {
+        const double *pj = pos + 3 * idx[k];
+        X[k] = pj[0];
+        Y[k] = pj[1];
+        Z[k] = pj[2];
+    }
+}
+
 /* A with AVX-512: r_j first copied (scalar loads: faster than gathers here)
  * into G (3 columns of the block's candidates, list order), then 8
  * candidates of a row at a time (the tail masked); the same operations as
@@ -605,22 +617,12 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
     }
     flat &= gap <= ST_NL_GAPMAX && span + 8 <= K;
     long g = 0;
-    if (flat) {
-        const int *restrict run = nbr + base;
-        for (; g < span; g++) {
-            const double *pj = pos + 3 * run[g];
-            GX[g] = pj[0];
-            GY[g] = pj[1];
-            GZ[g] = pj[2];
+    if (flat) copy_rj(pos, nbr + base, span, GX, GY, GZ);
+    else
+        for (int i = i0; i < i1; i++) { /* the rows one after another */
+            copy_rj(pos, nbr + start[i], stop[i] - start[i], GX + g, GY + g, GZ + g);
+            g += stop[i] - start[i];
         }
-    } else
-        for (int i = i0; i < i1; i++) /* the rows one after another */
-            for (long k = start[i]; k < stop[i]; k++, g++) {
-                const double *pj = pos + 3 * nbr[k];
-                GX[g] = pj[0];
-                GY[g] = pj[1];
-                GZ[g] = pj[2];
-            }
     long nr = 0, na = 0;
     R->rb[0] = A->rb[0] = 0;
     g = 0;

@@ -409,7 +409,8 @@ static void check_threads(json_t *snap150) {
             int same = ok && a->nl.n == b->nl.n, rows = 0;
             for (int i = 0; same && i < a->n; i++) {
                 int len = a->nl.stop[i] - a->nl.start[i];
-                same = b->nl.stop[i] - b->nl.start[i] == len && b->nl.lim[i] - b->nl.stop[i] == ((i + 1) % ST_SER_BLOCK == 0 || i == b->n - 1 ? ST_NL_TAIL : 0) &&
+                const int room = (i + 1) % ST_SER_BLOCK == 0 || i == b->n - 1 ? ST_NL_TAIL : 0; /* a block's tail */
+                same = b->nl.stop[i] - b->nl.start[i] == len && b->nl.lim[i] - b->nl.stop[i] == room &&
                        memcmp(a->nl.nbr + a->nl.start[i], b->nl.nbr + b->nl.start[i], sizeof(int) * (size_t)len) == 0;
                 rows += same;
             }
