@@ -445,41 +445,79 @@ ST_AVX512 static void law_adh_table_avx512(long m, double *restrict X, double *r
 #endif
 
 #if ST_HAVE_AVX2
-/* The same with AVX2 (no two-table permute there, and gathers are slow): the
- * four lanes' pieces read as rows of the transposed table coT, four
- * coefficients at a time, transposed 4 x 4 into registers; the rows are
- * zero above deg, and fma(0, t, c) = c, so Horner from coefficient 4G + 3
- * down gives the bits of st_adh_eval; the tail by st_adh_eval. */
-ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
-                                       const st_adh_table *restrict t) {
+/* One step of the Horner sum of four lanes' pieces: coefficients 4 g .. 4 g
+ * + 3 of rows r0 .. r3, transposed 4 x 4 into registers, from the top. */
+ST_AVX2 static inline __m256d horner4(__m256d h, __m256d tt, const double *r0, const double *r1, const double *r2,
+                                      const double *r3) {
+    __m256d a = _mm256_loadu_pd(r0), b = _mm256_loadu_pd(r1), c = _mm256_loadu_pd(r2), d = _mm256_loadu_pd(r3);
+    __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b), t2 = _mm256_unpacklo_pd(c, d),
+            t3 = _mm256_unpackhi_pd(c, d);
+    h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x31));
+    h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x31));
+    h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x20));
+    return _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x20));
+}
+
+/* Four pairs' u = d^2 - 1, Horner variable tt and piece rows. */
+ST_AVX2 static inline __m256d adh_setup4(const double *X, const double *Y, const double *Z, const st_adh_table *t,
+                                         __m256d *tt, const double **r) {
     const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), iw = _mm256_set1_pd(t->iw),
                   top = _mm256_set1_pd(ST_ADH_PIECES - 1);
+    __m256d x = _mm256_loadu_pd(X), y = _mm256_loadu_pd(Y), z = _mm256_loadu_pd(Z);
+    __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
+    __m256d u = _mm256_sub_pd(d2, one), s = _mm256_mul_pd(u, iw);
+    __m256d fl = _mm256_min_pd(_mm256_floor_pd(s), top);
+    *tt = _mm256_fmsub_pd(two, _mm256_sub_pd(s, fl), one);
+    __m128i ki = _mm256_cvttpd_epi32(fl);
+    r[0] = t->coT[_mm_extract_epi32(ki, 0)];
+    r[1] = t->coT[_mm_extract_epi32(ki, 1)];
+    r[2] = t->coT[_mm_extract_epi32(ki, 2)];
+    r[3] = t->coT[_mm_extract_epi32(ki, 3)];
+    return u;
+}
+
+ST_AVX2 static inline void adh_finish4(double *X, double *Y, double *Z, __m256d u, __m256d h) {
+    __m256d g = _mm256_mul_pd(_mm256_mul_pd(u, u), h);
+    _mm256_storeu_pd(X, _mm256_mul_pd(g, _mm256_loadu_pd(X)));
+    _mm256_storeu_pd(Y, _mm256_mul_pd(g, _mm256_loadu_pd(Y)));
+    _mm256_storeu_pd(Z, _mm256_mul_pd(g, _mm256_loadu_pd(Z)));
+}
+
+/* The same with AVX2 (no two-table permute there, and gathers are slow): the
+ * four lanes' pieces read as rows of the transposed table coT, four
+ * coefficients at a time, transposed 4 x 4 into registers (horner4); the
+ * rows are zero above deg, and fma(0, t, c) = c, so Horner from coefficient
+ * 4G + 3 down gives the bits of st_adh_eval. ST_ADH_GROUPS groups of four
+ * pairs at a time, their Horner chains (4 G + 4 dependent fmas each)
+ * interleaved: the chain's latency, not the arithmetic, bounds one group
+ * (3 groups: 0.89 of 1 group's kernel time on base10, Zen 3; 2: 0.92; 4:
+ * 0.90). The tail by st_adh_eval. */
+#define ST_ADH_GROUPS 3
+ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                                       const st_adh_table *restrict t) {
     const int G = t->deg / 4;
     long k = 0;
-    for (; k + 4 <= m; k += 4) {
-        __m256d x = _mm256_loadu_pd(X + k), y = _mm256_loadu_pd(Y + k), z = _mm256_loadu_pd(Z + k);
-        __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
-        __m256d u = _mm256_sub_pd(d2, one), s = _mm256_mul_pd(u, iw);
-        __m256d fl = _mm256_min_pd(_mm256_floor_pd(s), top);
-        __m256d tt = _mm256_fmsub_pd(two, _mm256_sub_pd(s, fl), one);
-        __m128i ki = _mm256_cvttpd_epi32(fl);
-        const double *r0 = t->coT[_mm_extract_epi32(ki, 0)], *r1 = t->coT[_mm_extract_epi32(ki, 1)],
-                     *r2 = t->coT[_mm_extract_epi32(ki, 2)], *r3 = t->coT[_mm_extract_epi32(ki, 3)];
-        __m256d h = _mm256_setzero_pd();
-        for (int g = G; g >= 0; g--) {
-            __m256d a = _mm256_loadu_pd(r0 + 4 * g), b = _mm256_loadu_pd(r1 + 4 * g), c = _mm256_loadu_pd(r2 + 4 * g),
-                    d = _mm256_loadu_pd(r3 + 4 * g);
-            __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b), t2 = _mm256_unpacklo_pd(c, d),
-                    t3 = _mm256_unpackhi_pd(c, d);
-            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x31));
-            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x31));
-            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x20));
-            h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x20));
+    for (; k + 4 * ST_ADH_GROUPS <= m; k += 4 * ST_ADH_GROUPS) {
+        const double *r[ST_ADH_GROUPS][4];
+        __m256d tt[ST_ADH_GROUPS], u[ST_ADH_GROUPS], h[ST_ADH_GROUPS];
+#pragma GCC unroll 8
+        for (int q = 0; q < ST_ADH_GROUPS; q++) {
+            u[q] = adh_setup4(X + k + 4 * q, Y + k + 4 * q, Z + k + 4 * q, t, &tt[q], r[q]);
+            h[q] = _mm256_setzero_pd();
         }
-        __m256d g = _mm256_mul_pd(_mm256_mul_pd(u, u), h);
-        _mm256_storeu_pd(X + k, _mm256_mul_pd(g, x));
-        _mm256_storeu_pd(Y + k, _mm256_mul_pd(g, y));
-        _mm256_storeu_pd(Z + k, _mm256_mul_pd(g, z));
+        for (int g = G; g >= 0; g--)
+#pragma GCC unroll 8
+            for (int q = 0; q < ST_ADH_GROUPS; q++)
+                h[q] = horner4(h[q], tt[q], r[q][0] + 4 * g, r[q][1] + 4 * g, r[q][2] + 4 * g, r[q][3] + 4 * g);
+#pragma GCC unroll 8
+        for (int q = 0; q < ST_ADH_GROUPS; q++) adh_finish4(X + k + 4 * q, Y + k + 4 * q, Z + k + 4 * q, u[q], h[q]);
+    }
+    for (; k + 4 <= m; k += 4) {
+        const double *r[4];
+        __m256d ta;
+        __m256d ua = adh_setup4(X + k, Y + k, Z + k, t, &ta, r), ha = _mm256_setzero_pd();
+        for (int g = G; g >= 0; g--) ha = horner4(ha, ta, r[0] + 4 * g, r[1] + 4 * g, r[2] + 4 * g, r[3] + 4 * g);
+        adh_finish4(X + k, Y + k, Z + k, ua, ha);
     }
     for (; k < m; k++) {
         double g = st_adh_eval(t, X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]);
@@ -571,16 +609,6 @@ static void pack_scalar(const double *restrict pos, const int *restrict start, c
     }
 }
 
-#if ST_HAVE_AVX512
-#define AVX512 ST_AVX512
-
-AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
-    _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
-    _mm512_storeu_pd(L->y + q, _mm512_maskz_compress_pd(mk, y));
-    _mm512_storeu_pd(L->z + q, _mm512_maskz_compress_pd(mk, z));
-    _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
-}
-
 /* r_j of the m cells idx into 3 columns (scalar loads: faster than gathers
  * here). */
 static inline void copy_rj(const double *restrict pos, const int *restrict idx, long m, double *restrict X,
@@ -591,6 +619,32 @@ static inline void copy_rj(const double *restrict pos, const int *restrict idx, 
         Y[k] = pj[1];
         Z[k] = pj[2];
     }
+}
+
+/* Rows i0 .. i1 - 1 in order with little free room between them (a build
+ * lays a block's rows back to back; the free room holds cells), their span
+ * within the scratch K: their r_j can be copied as one run, the room
+ * included, row i's candidates at start[i] - start[i0] (no loop exit per
+ * row). */
+static inline int pack_flat(const int *restrict start, const int *restrict stop, int i0, int i1, long K) {
+    const long span = stop[i1 - 1] - start[i0];
+    long gap = span;
+    int flat = 1;
+    for (int i = i0; i < i1; i++) {
+        flat &= i == i0 || start[i] >= stop[i - 1];
+        gap -= stop[i] - start[i];
+    }
+    return flat & (gap <= ST_NL_GAPMAX && span + 8 <= K);
+}
+
+#if ST_HAVE_AVX512
+#define AVX512 ST_AVX512
+
+AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
+    _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
+    _mm512_storeu_pd(L->y + q, _mm512_maskz_compress_pd(mk, y));
+    _mm512_storeu_pd(L->z + q, _mm512_maskz_compress_pd(mk, z));
+    _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
 }
 
 /* A with AVX-512: r_j first copied (scalar loads: faster than gathers here)
@@ -604,20 +658,11 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
     const st_box8 box = st_box8_set(P->w, P->d);
     const __m512d rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
     double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
-    /* The rows in order with little free room between them (a build lays a
-     * block's rows back to back; the free room holds cells): copied as one
-     * run, the room included, row i's candidates at start[i] - start[i0] (no
-     * loop exit per row); else row by row, one after another. */
-    const long base = start[i0], span = stop[i1 - 1] - base;
-    long gap = span;
-    int flat = 1;
-    for (int i = i0; i < i1; i++) {
-        flat &= i == i0 || start[i] >= stop[i - 1];
-        gap -= stop[i] - start[i];
-    }
-    flat &= gap <= ST_NL_GAPMAX && span + 8 <= K;
+    /* The rows as one run (pack_flat), else one after another. */
+    const long base = start[i0];
+    const int flat = pack_flat(start, stop, i0, i1, K);
     long g = 0;
-    if (flat) copy_rj(pos, nbr + base, span, GX, GY, GZ);
+    if (flat) copy_rj(pos, nbr + base, stop[i1 - 1] - base, GX, GY, GZ);
     else
         for (int i = i0; i < i1; i++) { /* the rows one after another */
             copy_rj(pos, nbr + start[i], stop[i] - start[i], GX + g, GY + g, GZ + g);
@@ -652,12 +697,105 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
 }
 #endif
 
+#if ST_HAVE_AVX2
+/* AVX2 has no compress: the double lanes of a 4-bit mask moved to the
+ * front by one vpermps, as pairs of floats, from this table. */
+static const int32_t pack_lut_pd[16][8] __attribute__((aligned(32))) = {
+    {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1}, {2, 3, 0, 1, 0, 1, 0, 1}, {0, 1, 2, 3, 0, 1, 0, 1},
+    {4, 5, 0, 1, 0, 1, 0, 1}, {0, 1, 4, 5, 0, 1, 0, 1}, {2, 3, 4, 5, 0, 1, 0, 1}, {0, 1, 2, 3, 4, 5, 0, 1},
+    {6, 7, 0, 1, 0, 1, 0, 1}, {0, 1, 6, 7, 0, 1, 0, 1}, {2, 3, 6, 7, 0, 1, 0, 1}, {0, 1, 2, 3, 6, 7, 0, 1},
+    {4, 5, 6, 7, 0, 1, 0, 1}, {0, 1, 4, 5, 6, 7, 0, 1}, {2, 3, 4, 5, 6, 7, 0, 1}, {0, 1, 2, 3, 4, 5, 6, 7}};
+
+ST_AVX2 static inline void put4(plist *L, long q, int mk, __m256d x, __m256d y, __m256d z, __m128i j) {
+    const __m256i p = _mm256_load_si256((const __m256i *)pack_lut_pd[mk]);
+    _mm256_storeu_pd(L->x + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(x), p)));
+    _mm256_storeu_pd(L->y + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(y), p)));
+    _mm256_storeu_pd(L->z + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(z), p)));
+    _mm_storeu_si128((__m128i *)(L->j + q), _mm_shuffle_epi8(j, _mm_load_si128((const __m128i *)st_lut_ep4[mk])));
+}
+
+/* st_min_image lane by lane (round to nearest, ties to even, as rint). */
+ST_AVX2 static inline __m256d min_image4(__m256d dx, __m256d w, __m256d iw) {
+    return _mm256_sub_pd(dx, _mm256_mul_pd(_mm256_round_pd(_mm256_mul_pd(dx, iw), _MM_FROUND_TO_NEAREST_INT |
+                                                                                   _MM_FROUND_NO_EXC), w));
+}
+
+/* Four candidates of row i: r_j (x, y, z) and j, the lanes not in `live`
+ * ignored; appended to R and A as pack_scalar does. */
+ST_AVX2 static inline void pack4(int live, __m256d gx, __m256d gy, __m256d gz, __m128i j, __m256d xi, __m256d yi,
+                                 __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d one,
+                                 __m256d rc2, plist *R, plist *A, long *nr, long *na) {
+    __m256d dx = min_image4(_mm256_sub_pd(gx, xi), w, iw), dy = min_image4(_mm256_sub_pd(gy, yi), d, id),
+            dz = _mm256_sub_pd(gz, zi);
+    __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+    int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
+    int mr = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, one, _CMP_LT_OQ));
+    int ma = ok & _mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(d2, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, rc2, _CMP_LT_OQ)));
+    put4(R, *nr, mr, dx, dy, dz, j);
+    put4(A, *na, ma, dx, dy, dz, j);
+    *nr += __builtin_popcount(mr);
+    *na += __builtin_popcount(ma);
+}
+
+/* r_j of cells j0 .. j3 as three columns: (x, y) by 16-byte loads and
+ * unpacks, z by 8-byte loads (nothing read beyond a cell). */
+ST_AVX2 static inline void load_rj4(const double *restrict pos, int j0, int j1, int j2, int j3, __m256d *x,
+                                    __m256d *y, __m256d *z) {
+    const double *p0 = pos + 3 * (long)j0, *p1 = pos + 3 * (long)j1, *p2 = pos + 3 * (long)j2, *p3 = pos + 3 * (long)j3;
+    __m256d a = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2), 1);
+    __m256d b = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3), 1);
+    *x = _mm256_unpacklo_pd(a, b);
+    *y = _mm256_unpackhi_pd(a, b);
+    __m128d z01 = _mm_loadh_pd(_mm_load_sd(p0 + 2), p1 + 2), z23 = _mm_loadh_pd(_mm_load_sd(p2 + 2), p3 + 2);
+    *z = _mm256_insertf128_pd(_mm256_castpd128_pd256(z01), z23, 1);
+}
+
+/* A with AVX2: 4 candidates of a row at a time, r_j loaded straight from
+ * pos (load_rj4), the tail's dead lanes reading cell i; the same operations
+ * as pack_scalar lane by lane, so the same lists. Writes up to 4 lanes
+ * beyond each list's end. */
+ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
+                              const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
+                              plist *R, plist *A, double *restrict G, long K) {
+    const __m256d w = _mm256_set1_pd(P->w), d = _mm256_set1_pd(P->d), iw = _mm256_set1_pd(1.0 / P->w),
+                  id = _mm256_set1_pd(1.0 / P->d), rc2 = _mm256_set1_pd(P->rc2), one = _mm256_set1_pd(1.0);
+    long nr = 0, na = 0;
+    R->rb[0] = A->rb[0] = 0;
+    for (int i = i0; i < i1; i++) {
+        const __m256d xi = _mm256_set1_pd(pos[3 * i]), yi = _mm256_set1_pd(pos[3 * i + 1]),
+                      zi = _mm256_set1_pd(pos[3 * i + 2]);
+        const __m128i sj = _mm_set1_epi32(sib[i] > i ? sib[i] : -1);
+        const int *restrict row = nbr + start[i];
+        const long e = stop[i] - start[i];
+        __m256d x, y, z;
+        long k = 0;
+        for (; k + 4 <= e; k += 4) {
+            __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
+            load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
+            pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, one, rc2, R, A, &nr, &na);
+        }
+        if (k < e) {
+            const int left = (int)(e - k);
+            int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
+            load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
+            pack4((1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, one,
+                  rc2, R, A, &nr, &na);
+        }
+        R->rb[i - i0 + 1] = (int)nr;
+        A->rb[i - i0 + 1] = (int)na;
+    }
+}
+#endif
+
 typedef void (*pack_fn)(const double *, const int *, const int *, const int *, const int *, int, int, const lawp *,
                         plist *, plist *, double *, long);
 
 static pack_fn pack_pick(void) {
 #if ST_HAVE_AVX512
     if (st_avx512_usable()) return pack_avx512;
+#endif
+#if ST_HAVE_AVX2
+    if (st_avx2_usable()) return pack_avx2;
 #endif
     return pack_scalar;
 }

@@ -433,9 +433,54 @@ ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restric
 }
 #endif
 
+#if ST_HAVE_AVX2
+/* scan_scalar 8 cells at a time with AVX2 (the same operations lane by
+ * lane, so the same rows); the tail by masked loads. */
+ST_AVX2 static long scan_avx2(const float *restrict bx, const float *restrict by, const float *restrict bz,
+                              const float *restrict bh, const int *restrict bc, int lo, int e1, int above, float xi,
+                              float yi, float zi, const float *restrict geo, int *restrict out) {
+    const __m256 w = _mm256_set1_ps(geo[0]), d = _mm256_set1_ps(geo[1]), iw = _mm256_set1_ps(geo[2]),
+                 id = _mm256_set1_ps(geo[3]), rcm = _mm256_set1_ps(geo[4]), skin = _mm256_set1_ps(geo[5]),
+                 hi = _mm256_set1_ps(geo[6]), lo2 = _mm256_set1_ps(geo[7]), vx = _mm256_set1_ps(xi),
+                 vy = _mm256_set1_ps(yi), vz = _mm256_set1_ps(zi);
+    const __m256i ab = _mm256_set1_epi32(above);
+    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
+    long len = 0;
+    for (int jj = lo; jj < e1; jj += 8) {
+        const int left = e1 - jj;
+        __m256i live = _mm256_set1_epi32(-1);
+        if (left < 8)
+            live = _mm256_cmpgt_epi32(_mm256_set1_epi32(left), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+        __m256 dx = _mm256_sub_ps(_mm256_maskload_ps(bx + jj, live), vx),
+               dy = _mm256_sub_ps(_mm256_maskload_ps(by + jj, live), vy),
+               dz = _mm256_sub_ps(_mm256_maskload_ps(bz + jj, live), vz);
+        dx = _mm256_sub_ps(dx, _mm256_mul_ps(_mm256_round_ps(_mm256_mul_ps(dx, iw), near), w));
+        dy = _mm256_sub_ps(dy, _mm256_mul_ps(_mm256_round_ps(_mm256_mul_ps(dy, id), near), d));
+        __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+        __m256 hh = _mm256_add_ps(hi, _mm256_maskload_ps(bh + jj, live));
+        __m256 r = _mm256_add_ps(rcm, _mm256_blendv_ps(skin, hh, _mm256_cmp_ps(hh, skin, _CMP_LT_OQ)));
+        __m256i j = _mm256_maskload_epi32(bc + jj, live);
+        __m256 in = _mm256_and_ps(_mm256_and_ps(_mm256_cmp_ps(d2, _mm256_mul_ps(r, r), _CMP_LT_OQ),
+                                                _mm256_cmp_ps(d2, lo2, _CMP_GE_OQ)),
+                                  _mm256_castsi256_ps(_mm256_and_si256(live, _mm256_cmpgt_epi32(j, ab))));
+        const int m = _mm256_movemask_ps(in), m0 = m & 15, m1 = m >> 4;
+        _mm_storeu_si128((__m128i *)(out + len),
+                         _mm_shuffle_epi8(_mm256_castsi256_si128(j), _mm_load_si128((const __m128i *)st_lut_ep4[m0])));
+        len += __builtin_popcount(m0);
+        _mm_storeu_si128((__m128i *)(out + len), _mm_shuffle_epi8(_mm256_extracti128_si256(j, 1),
+                                                                   _mm_load_si128((const __m128i *)st_lut_ep4[m1])));
+        len += __builtin_popcount(m1);
+    }
+    return len;
+}
+#endif
+
 static scan_fn scan_pick(void) {
 #if ST_HAVE_AVX512
     if (st_avx512_usable()) return scan_avx512;
+#endif
+#if ST_HAVE_AVX2
+    if (st_avx2_usable()) return scan_avx2;
 #endif
     return scan_scalar;
 }
