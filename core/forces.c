@@ -714,18 +714,12 @@ ST_AVX2 static inline void put4(plist *L, long q, int mk, __m256d x, __m256d y, 
     _mm_storeu_si128((__m128i *)(L->j + q), _mm_shuffle_epi8(j, _mm_load_si128((const __m128i *)st_lut_ep4[mk])));
 }
 
-/* st_min_image lane by lane (round to nearest, ties to even, as rint). */
-ST_AVX2 static inline __m256d min_image4(__m256d dx, __m256d w, __m256d iw) {
-    return _mm256_sub_pd(dx, _mm256_mul_pd(_mm256_round_pd(_mm256_mul_pd(dx, iw), _MM_FROUND_TO_NEAREST_INT |
-                                                                                   _MM_FROUND_NO_EXC), w));
-}
-
 /* Four candidates of row i: r_j (x, y, z) and j, the lanes not in `live`
  * ignored; appended to R and A as pack_scalar does. */
 ST_AVX2 static inline void pack4(int live, __m256d gx, __m256d gy, __m256d gz, __m128i j, __m256d xi, __m256d yi,
                                  __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d one,
                                  __m256d rc2, plist *R, plist *A, long *nr, long *na) {
-    __m256d dx = min_image4(_mm256_sub_pd(gx, xi), w, iw), dy = min_image4(_mm256_sub_pd(gy, yi), d, id),
+    __m256d dx = st_min_image4(_mm256_sub_pd(gx, xi), w, iw), dy = st_min_image4(_mm256_sub_pd(gy, yi), d, id),
             dz = _mm256_sub_pd(gz, zi);
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
     int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
@@ -737,21 +731,8 @@ ST_AVX2 static inline void pack4(int live, __m256d gx, __m256d gy, __m256d gz, _
     *na += __builtin_popcount(ma);
 }
 
-/* r_j of cells j0 .. j3 as three columns: (x, y) by 16-byte loads and
- * unpacks, z by 8-byte loads (nothing read beyond a cell). */
-ST_AVX2 static inline void load_rj4(const double *restrict pos, int j0, int j1, int j2, int j3, __m256d *x,
-                                    __m256d *y, __m256d *z) {
-    const double *p0 = pos + 3 * (long)j0, *p1 = pos + 3 * (long)j1, *p2 = pos + 3 * (long)j2, *p3 = pos + 3 * (long)j3;
-    __m256d a = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2), 1);
-    __m256d b = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3), 1);
-    *x = _mm256_unpacklo_pd(a, b);
-    *y = _mm256_unpackhi_pd(a, b);
-    __m128d z01 = _mm_loadh_pd(_mm_load_sd(p0 + 2), p1 + 2), z23 = _mm_loadh_pd(_mm_load_sd(p2 + 2), p3 + 2);
-    *z = _mm256_insertf128_pd(_mm256_castpd128_pd256(z01), z23, 1);
-}
-
 /* A with AVX2: 4 candidates of a row at a time, r_j loaded straight from
- * pos (load_rj4), the tail's dead lanes reading cell i; the same operations
+ * pos (st_load_rj4), the tail's dead lanes reading cell i; the same operations
  * as pack_scalar lane by lane, so the same lists. Writes up to 4 lanes
  * beyond each list's end. */
 ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
@@ -771,13 +752,13 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
         long k = 0;
         for (; k + 4 <= e; k += 4) {
             __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
-            load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
+            st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
             pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, one, rc2, R, A, &nr, &na);
         }
         if (k < e) {
             const int left = (int)(e - k);
             int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
-            load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
+            st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
             pack4((1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, one,
                   rc2, R, A, &nr, &na);
         }

@@ -189,16 +189,65 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
 }
 #endif
 
+#if ST_HAVE_AVX2
+/* excess_top2 with AVX2, 4 cells at a time (as the AVX-512 one), the tail
+ * by excess_top2: the same excesses, so the same two largest. */
+ST_AVX2 static void excess_top2_avx2(const double *pos, const double *ref, const double *h, const long long *id,
+                                     const long long *rid, int n, double w, double d, int skip, double *e1, double *e2,
+                                     int *bad, chg_t *ch, chg_t *near) {
+    const __m256d W = _mm256_set1_pd(w), D = _mm256_set1_pd(d), iw = _mm256_set1_pd(1.0 / w),
+                  id_ = _mm256_set1_pd(1.0 / d), tau = _mm256_set1_pd(-REPAIR_TAU), ninf = _mm256_set1_pd(-INFINITY);
+    __m256d m1 = ninf, m2 = ninf;
+    int b = 0, i = 0;
+    for (; i + 4 <= n; i += 4) {
+        __m256d px, py, pz, rx, ry, rz;
+        st_load_rj4(pos, i, i + 1, i + 2, i + 3, &px, &py, &pz);
+        st_load_rj4(ref, i, i + 1, i + 2, i + 3, &rx, &ry, &rz);
+        __m256d dx = st_min_image4(_mm256_sub_pd(px, rx), W, iw), dy = st_min_image4(_mm256_sub_pd(py, ry), D, id_),
+                dz = _mm256_sub_pd(pz, rz);
+        __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+        __m256d e = _mm256_sub_pd(_mm256_sqrt_pd(d2), _mm256_loadu_pd(h + i));
+        __m256i same = _mm256_cmpeq_epi64(_mm256_loadu_si256((const __m256i *)(id + i)),
+                                          _mm256_loadu_si256((const __m256i *)(rid + i)));
+        const int other = ~_mm256_movemask_pd(_mm256_castsi256_pd(same)) & 15;
+        b |= _mm256_movemask_pd(_mm256_cmp_pd(e, e, _CMP_UNORD_Q)) | (skip ? 0 : other);
+        if (skip && other) { /* (rare: events) */
+            e = _mm256_blendv_pd(e, ninf, _mm256_castsi256_pd(_mm256_xor_si256(same, _mm256_set1_epi64x(-1))));
+            for (int k = 0; k < 4; k++)
+                if (other >> k & 1) chg_add(ch, i + k);
+        }
+        const int nr = near ? _mm256_movemask_pd(_mm256_cmp_pd(e, tau, _CMP_GT_OQ)) : 0;
+        if (nr) /* (rare: only when the list nears its end) */
+            for (int k = 0; k < 4; k++)
+                if (nr >> k & 1) chg_add(near, i + k);
+        m2 = _mm256_max_pd(m2, _mm256_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
+        m1 = _mm256_max_pd(m1, e);
+    }
+    double l1[4], l2[4];
+    _mm256_storeu_pd(l1, m1);
+    _mm256_storeu_pd(l2, m2);
+    for (int k = 0; k < 4; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
+    excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad, ch, near);
+    *bad |= b != 0;
+}
+#endif
+
 /* The two largest excesses of cells [0, n) into *e1 >= *e2, vectorised
  * where the CPU can (the same values either way); see excess_top2 (ch: only
  * with skip = 1). */
 static void excess_pass(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
                         double *e2, int *bad, chg_t *ch, chg_t *near) {
 #if ST_HAVE_AVX512
-    static int vec = -1; /* the same value every time: a benign race */
-    if (vec < 0) vec = st_avx512_usable();
-    if (vec) {
+    static int vec = -1; /* 2 AVX-512, 1 AVX2, 0 none: the same value every time, a benign race */
+    if (vec < 0) vec = st_avx512_usable() ? 2 : st_avx2_usable();
+    if (vec == 2) {
         excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
+        return;
+    }
+#endif
+#if ST_HAVE_AVX2
+    if (vec == 1) {
+        excess_top2_avx2(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
         return;
     }
 #endif

@@ -60,6 +60,25 @@ static const unsigned char st_lut_ep4[16][16] __attribute__((aligned(16), unused
     {4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 128, 128, 128, 128},
     {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15}};
 
+/* st_min_image lane by lane (round to nearest, ties to even, as rint). */
+ST_AVX2 static inline __m256d st_min_image4(__m256d dx, __m256d w, __m256d iw) {
+    return _mm256_sub_pd(dx, _mm256_mul_pd(_mm256_round_pd(_mm256_mul_pd(dx, iw), _MM_FROUND_TO_NEAREST_INT |
+                                                                                   _MM_FROUND_NO_EXC), w));
+}
+
+/* r_j of cells j0 .. j3 as three columns: (x, y) by 16-byte loads and
+ * unpacks, z by 8-byte loads (nothing read beyond a cell). */
+ST_AVX2 static inline void st_load_rj4(const double *restrict pos, long j0, long j1, long j2, long j3, __m256d *x,
+                                       __m256d *y, __m256d *z) {
+    const double *p0 = pos + 3 * j0, *p1 = pos + 3 * j1, *p2 = pos + 3 * j2, *p3 = pos + 3 * j3;
+    __m256d a = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2), 1);
+    __m256d b = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3), 1);
+    *x = _mm256_unpacklo_pd(a, b);
+    *y = _mm256_unpackhi_pd(a, b);
+    __m128d z01 = _mm_loadh_pd(_mm_load_sd(p0 + 2), p1 + 2), z23 = _mm_loadh_pd(_mm_load_sd(p2 + 2), p3 + 2);
+    *z = _mm256_insertf128_pd(_mm256_castpd128_pd256(z01), z23, 1);
+}
+
 /* The periodic box, broadcast: w, d and their inverses. */
 typedef struct {
     __m512d w, d, iw, id;
