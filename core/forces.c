@@ -493,8 +493,22 @@ ST_AVX2 static inline void adh_finish4(double *X, double *Y, double *Z, __m256d 
  * (3 groups: 0.89 of 1 group's kernel time on base10, Zen 3; 2: 0.92; 4:
  * 0.90). The tail by st_adh_eval. */
 #define ST_ADH_GROUPS 3
-ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
-                                       const st_adh_table *restrict t) {
+
+/* The top two coefficients 4 G, 4 G + 1 of four lanes' pieces (16-byte
+ * loads), as the start of the Horner sum when deg = 4 G + 1: h = c_deg,
+ * then one fma, as st_adh_eval begins. */
+ST_AVX2 static inline __m256d horner_top2(__m256d tt, const double *r0, const double *r1, const double *r2,
+                                          const double *r3) {
+    __m256d a = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(r0)), _mm_loadu_pd(r2), 1);
+    __m256d b = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(r1)), _mm_loadu_pd(r3), 1);
+    return _mm256_fmadd_pd(_mm256_unpackhi_pd(a, b), tt, _mm256_unpacklo_pd(a, b));
+}
+
+/* The groups of the main loop; top2 (a constant): deg = 4 G + 1, the top
+ * group by horner_top2 (two fmas fewer in each chain than from the zeros). */
+ST_AVX2 static inline __attribute__((always_inline)) long adh_groups(long m, double *restrict X, double *restrict Y,
+                                                                    double *restrict Z, const st_adh_table *restrict t,
+                                                                    const int top2) {
     const int G = t->deg / 4;
     long k = 0;
     for (; k + 4 * ST_ADH_GROUPS <= m; k += 4 * ST_ADH_GROUPS) {
@@ -503,15 +517,23 @@ ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restr
 #pragma GCC unroll 8
         for (int q = 0; q < ST_ADH_GROUPS; q++) {
             u[q] = adh_setup4(X + k + 4 * q, Y + k + 4 * q, Z + k + 4 * q, t, &tt[q], r[q]);
-            h[q] = _mm256_setzero_pd();
+            h[q] = top2 ? horner_top2(tt[q], r[q][0] + 4 * G, r[q][1] + 4 * G, r[q][2] + 4 * G, r[q][3] + 4 * G)
+                        : _mm256_setzero_pd();
         }
-        for (int g = G; g >= 0; g--)
+        for (int g = top2 ? G - 1 : G; g >= 0; g--)
 #pragma GCC unroll 8
             for (int q = 0; q < ST_ADH_GROUPS; q++)
                 h[q] = horner4(h[q], tt[q], r[q][0] + 4 * g, r[q][1] + 4 * g, r[q][2] + 4 * g, r[q][3] + 4 * g);
 #pragma GCC unroll 8
         for (int q = 0; q < ST_ADH_GROUPS; q++) adh_finish4(X + k + 4 * q, Y + k + 4 * q, Z + k + 4 * q, u[q], h[q]);
     }
+    return k;
+}
+
+ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                                       const st_adh_table *restrict t) {
+    const int G = t->deg / 4;
+    long k = t->deg == 4 * G + 1 ? adh_groups(m, X, Y, Z, t, 1) : adh_groups(m, X, Y, Z, t, 0);
     for (; k + 4 <= m; k += 4) {
         const double *r[4];
         __m256d ta;

@@ -262,7 +262,9 @@ typedef struct {
     int paper, ready, deg;
     double iw;               /* ST_ADH_PIECES / (rc^2 - 1) */
     double co[ST_ADH_MAXDEG + 1][ST_ADH_PIECES]; /* co[m][k]: t^m in piece k */
-    double coT[ST_ADH_PIECES][ST_ADH_MAXDEG + 4]; /* the same, by piece, zeros above deg (AVX2 path) */
+    /* the same, by piece, zeros above deg (AVX2 path; rows of 160 bytes, 32-aligned: its 32-byte loads never
+     * cross a cache line) */
+    double coT[ST_ADH_PIECES][ST_ADH_MAXDEG + 4] __attribute__((aligned(32)));
 } st_adh_table;
 
 void st_adh_table_set(st_adh_table *t, const st_params *p, double rc);
@@ -413,6 +415,8 @@ size_t st_nlist_memory(const st_nlist *nl);
 /* forces.c */
 /* Velocities vel = F(pos)/eta for all cells at positions pos (3n). Uses the
  * cells' types, ages, pairs and attachments as they are. */
+/* A zeroed st_sim, aligned as its type asks (the adhesion table's rows: 32 bytes); free() frees it. */
+st_sim *st_sim_calloc(void);
 void st_rhs(st_sim *s, const double *pos, double *vel);
 /* The serial pair kernel over rows r0 .. r1 - 1 alone, added into f (no
  * dividing pairs); the list valid at pos; returns the pairs in range. For

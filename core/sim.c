@@ -157,8 +157,15 @@ void st_sim_wrap(st_sim *s, double *pos) {
 
 static void ck_free(st_checkpoint *c);
 
+st_sim *st_sim_calloc(void) {
+    const size_t al = _Alignof(st_sim), size = (sizeof(st_sim) + al - 1) / al * al;
+    st_sim *s = aligned_alloc(al, size);
+    if (s) memset(s, 0, size);
+    return s;
+}
+
 static st_sim *sim_alloc(void) {
-    st_sim *s = calloc(1, sizeof *s);
+    st_sim *s = st_sim_calloc();
     if (!s) return NULL;
     s->rng = gsl_rng_alloc(gsl_rng_mt19937);
     if (!s->rng) {

@@ -136,7 +136,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         return NULL;
     }
     json_t *scene = json_object_get(snap, "scene");
-    st_sim *s = calloc(1, sizeof *s);
+    st_sim *s = st_sim_calloc();
     if (!s) {
         st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
         return NULL;
