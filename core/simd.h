@@ -35,10 +35,12 @@ static inline int st_avx512_usable(void) {
 }
 
 /* The AVX2 paths (target("avx2,fma")): the packing, the adhesion table,
- * the list scan. */
+ * the list scan, the validity pass (unless STRATUM_NO_AVX2 is set). */
 #define ST_HAVE_AVX2 1
 #define ST_AVX2 __attribute__((target("avx2,fma")))
-static inline int st_avx2_usable(void) { return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"); }
+static inline int st_avx2_usable(void) {
+    return !getenv("STRATUM_NO_AVX2") && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+}
 
 /* AVX2 has no compress: the int32 lanes of a 4-bit mask moved to the front
  * by one pshufb with these bytes (the rest zero). */

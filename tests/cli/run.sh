@@ -97,4 +97,15 @@ check "bench perf: a bad --hours is a usage error (2) naming the option and the 
 rc=$?
 check "bench perf: a scene given as the snapshot is refused before running, saying so" \
   bash -c "[ $rc -ne 0 ] && grep -q 'not a Stratum snapshot' '$tmp/p3.err' && ! grep -q 'base10 (1 x 1' '$tmp/p3.err'"
+# The vector paths (AVX-512 or AVX2, whichever this CPU has) against the
+# scalar ones over a whole run: the same cells, bit for bit.
+"$bin" run paper-fill --hours 40 --seed 7 --dump-cells "$tmp/vec.json" --quiet >/dev/null
+STRATUM_NO_AVX512=1 STRATUM_NO_AVX2=1 "$bin" run paper-fill --hours 40 --seed 7 --dump-cells "$tmp/sca.json" --quiet >/dev/null
+check "paper-fill 40 h: the vector kernels and the scalar ones give byte-identical cells (more than 100)" \
+  py "$tmp/vec.json" "$tmp/sca.json" <<'PY'
+import json, sys
+a, b = open(sys.argv[1], "rb").read(), open(sys.argv[2], "rb").read()
+n = len(json.loads(a)["cells"])
+sys.exit(0 if a == b and n > 100 else 1)
+PY
 [ $fails -eq 0 ]
