@@ -114,6 +114,19 @@ static inline void chg_add(chg_t *ch, int i) {
     ch->n++;
 }
 
+/* chg_add for the lanes set in m of a vector pass's cells i, i + 1, .. (in
+ * order, as the scalar pass adds them). */
+static inline void chg_add_lanes(chg_t *ch, int i, unsigned m) {
+    for (int k = 0; m; k++, m >>= 1)
+        if (m & 1) chg_add(ch, i + k);
+}
+
+/* A vector pass's per-lane two largest (l1[k] >= l2[k]) merged into *e1 >=
+ * *e2. */
+static inline void top2_lanes(const double *l1, const double *l2, int lanes, double *e1, double *e2) {
+    for (int k = 0; k < lanes; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
+}
+
 /* The validity test's pass over cells [i0, n): the two largest excesses
  * into *e1 >= *e2 (merged with what they hold); *bad when a position is NaN
  * or (skip = 0) a slot holds another cell than at the build. skip = 1 (the
@@ -170,20 +183,17 @@ ST_AVX512 static void excess_top2_avx512(const double *pos, const double *ref, c
         b |= _mm512_cmp_pd_mask(e, e, _CMP_UNORD_Q) | (skip ? 0 : other);
         if (skip && other) { /* (rare: events) */
             e = _mm512_mask_mov_pd(e, other, _mm512_set1_pd(-INFINITY));
-            for (int k = 0; k < 8; k++)
-                if (other >> k & 1) chg_add(ch, i + k);
+            chg_add_lanes(ch, i, other);
         }
         __mmask8 nr = near ? _mm512_cmp_pd_mask(e, _mm512_set1_pd(-REPAIR_TAU), _CMP_GT_OQ) : 0;
-        if (nr) /* (rare: only when the list nears its end) */
-            for (int k = 0; k < 8; k++)
-                if (nr >> k & 1) chg_add(near, i + k);
+        if (nr) chg_add_lanes(near, i, nr); /* (rare: only when the list nears its end) */
         m2 = _mm512_max_pd(m2, _mm512_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
         m1 = _mm512_max_pd(m1, e);
     }
     double l1[8], l2[8];
     _mm512_storeu_pd(l1, m1);
     _mm512_storeu_pd(l2, m2);
-    for (int k = 0; k < 8; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
+    top2_lanes(l1, l2, 8, e1, e2);
     excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad, ch, near);
     *bad |= b != 0;
 }
@@ -213,20 +223,17 @@ ST_AVX2 static void excess_top2_avx2(const double *pos, const double *ref, const
         b |= _mm256_movemask_pd(_mm256_cmp_pd(e, e, _CMP_UNORD_Q)) | (skip ? 0 : other);
         if (skip && other) { /* (rare: events) */
             e = _mm256_blendv_pd(e, ninf, _mm256_castsi256_pd(_mm256_xor_si256(same, _mm256_set1_epi64x(-1))));
-            for (int k = 0; k < 4; k++)
-                if (other >> k & 1) chg_add(ch, i + k);
+            chg_add_lanes(ch, i, other);
         }
         const int nr = near ? _mm256_movemask_pd(_mm256_cmp_pd(e, tau, _CMP_GT_OQ)) : 0;
-        if (nr) /* (rare: only when the list nears its end) */
-            for (int k = 0; k < 4; k++)
-                if (nr >> k & 1) chg_add(near, i + k);
+        if (nr) chg_add_lanes(near, i, nr); /* (rare: only when the list nears its end) */
         m2 = _mm256_max_pd(m2, _mm256_min_pd(m1, e)); /* (NaN lanes: bad anyway) */
         m1 = _mm256_max_pd(m1, e);
     }
     double l1[4], l2[4];
     _mm256_storeu_pd(l1, m1);
     _mm256_storeu_pd(l2, m2);
-    for (int k = 0; k < 4; k++) top2(l1[k], e1, e2), top2(l2[k], e1, e2);
+    top2_lanes(l1, l2, 4, e1, e2);
     excess_top2(pos, ref, h, id, rid, i, n, w, d, skip, e1, e2, bad, ch, near);
     *bad |= b != 0;
 }
