@@ -324,8 +324,9 @@ typedef struct { long npairs, clamps, zero; } lawc;
  *
  * Per block of ST_SER_BLOCK rows (parallel.threads = 1: all rows in order;
  * > 1: the blocks of each chunk, into the chunk's partials):
- *  A. pack (one pass; AVX-512 compress where the CPU has it,
- *     else a branch-free scalar loop building the same lists): for every
+ *  A. pack (one pass; AVX-512 compress where the CPU has it, AVX2 and a
+ *     table of permutes where it has that, else a branch-free scalar loop,
+ *     all building the same lists): for every
  *     candidate j of row i, r_j - r_i (minimum image) and d^2; the repulsive
  *     (d < 1) and the adhesive (1 <= d < rc) ones appended, in list order, to
  *     two packed lists (d^2, r_j - r_i, j), with the list lengths at every row
@@ -488,8 +489,8 @@ ST_AVX2 static inline void adh_finish4(double *X, double *Y, double *Z, __m256d 
  * coefficients at a time, transposed 4 x 4 into registers (horner4); the
  * rows are zero above deg, and fma(0, t, c) = c, so Horner from coefficient
  * 4G + 3 down gives the bits of st_adh_eval. ST_ADH_GROUPS groups of four
- * pairs at a time, their Horner chains (4 G + 4 dependent fmas each)
- * interleaved: the chain's latency, not the arithmetic, bounds one group
+ * pairs at a time, their Horner chains (4 G + 4 dependent fmas each, 4 G
+ * + 1 from c_deg when deg = 4 G + 1: horner_top2) interleaved: the chain's latency, not the arithmetic, bounds one group
  * (3 groups: 0.89 of 1 group's kernel time on base10, Zen 3; 2: 0.92; 4:
  * 0.90). The tail by st_adh_eval. */
 #define ST_ADH_GROUPS 3
@@ -505,7 +506,7 @@ ST_AVX2 static inline __m256d horner_top2(__m256d tt, const double *r0, const do
 }
 
 /* The groups of the main loop; top2 (a constant): deg = 4 G + 1, the top
- * group by horner_top2 (two fmas fewer in each chain than from the zeros). */
+ * group by horner_top2 (three fmas fewer in each chain than from zero). */
 ST_AVX2 static inline __attribute__((always_inline)) long adh_groups(long m, double *restrict X, double *restrict Y,
                                                                     double *restrict Z, const st_adh_table *restrict t,
                                                                     const int top2) {

@@ -390,10 +390,19 @@ void st_cells_remove(st_sim *s, int i);
 double st_cycle_length(const st_params *p, double g1);
 
 /* neighbours.c */
-/* Tests: the scalar packing and list scan instead of the AVX-512 ones (on =
- * 1), or the best for this CPU (on = 0; also what STRATUM_NO_AVX512 unset
- * gives). Both give the same bits. Not thread-safe: call before stepping. */
+/* Tests: the scalar packing, list scan, validity pass and adhesion table
+ * instead of the AVX-512 or AVX2 ones (on = 1), or the best for this CPU
+ * (on = 0; what STRATUM_NO_AVX512 and STRATUM_NO_AVX2 unset give). All give
+ * the same bits. Not thread-safe: call before stepping. */
 void st_kernel_use_scalar(int on);
+/* Tests: the list's validity pass over pos by path 0 (scalar), 1 (AVX2) or 2
+ * (AVX-512): the two largest excesses into e[0] >= e[1] and *bad; with skip =
+ * 1 (the repair's pass) the slots holding another cell than at the build
+ * are left out and listed, with skip 0 or 1 those within 0.02 CD of their
+ * allowance (the first cap of each into slots and nears, the counts into
+ * count[0], count[1]). -1 where this CPU or build lacks the path. */
+int st_nlist_excess_path(const st_sim *s, const double *pos, int skip, int path, double e[2], int *bad, int *slots,
+                         int *nears, int cap, int count[2]);
 /* forces.c: the force kernel's exp and log (tests: their accuracy against libm). */
 double st_kernel_exp(double x);
 double st_kernel_log(double x);

@@ -239,26 +239,60 @@ ST_AVX2 static void excess_top2_avx2(const double *pos, const double *ref, const
 }
 #endif
 
+/* The validity pass's path: 2 AVX-512, 1 AVX2, 0 the scalar one; -1 = not
+ * yet picked (st_nlist_use_scalar sets it). */
+static int excess_vec = -1;
+
+static int excess_pick(void) {
+#if ST_HAVE_AVX512
+    if (st_avx512_usable()) return 2;
+#endif
+#if ST_HAVE_AVX2
+    if (st_avx2_usable()) return 1;
+#endif
+    return 0;
+}
+
+/* excess_top2 over cells [0, n) by path (as excess_vec); -1 where this CPU
+ * or build lacks it. */
+static int excess_path(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
+                       double *e2, int *bad, chg_t *ch, chg_t *near, int path) {
+#if ST_HAVE_AVX512
+    if (path == 2 && st_avx512_usable()) {
+        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
+        return 0;
+    }
+#endif
+#if ST_HAVE_AVX2
+    if (path == 1 && st_avx2_usable()) {
+        excess_top2_avx2(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
+        return 0;
+    }
+#endif
+    if (path != 0) return -1;
+    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
+    return 0;
+}
+
 /* The two largest excesses of cells [0, n) into *e1 >= *e2, vectorised
  * where the CPU can (the same values either way); see excess_top2 (ch: only
  * with skip = 1). */
 static void excess_pass(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
                         double *e2, int *bad, chg_t *ch, chg_t *near) {
-#if ST_HAVE_AVX512
-    static int vec = -1; /* 2 AVX-512, 1 AVX2, 0 none: the same value every time, a benign race */
-    if (vec < 0) vec = st_avx512_usable() ? 2 : st_avx2_usable();
-    if (vec == 2) {
-        excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
-        return;
-    }
-#endif
-#if ST_HAVE_AVX2
-    if (vec == 1) {
-        excess_top2_avx2(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
-        return;
-    }
-#endif
-    excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
+    if (excess_vec < 0) excess_vec = excess_pick(); /* the same value every time: a benign race */
+    excess_path(nl, pos, id, n, skip, e1, e2, bad, ch, near, excess_vec);
+}
+
+int st_nlist_excess_path(const st_sim *s, const double *pos, int skip, int path, double e[2], int *bad, int *slots,
+                         int *nears, int cap, int count[2]) {
+    const st_nlist *nl = &s->nl;
+    chg_t ch = {slots, 0, cap}, near = {nears, 0, cap};
+    e[0] = e[1] = -INFINITY;
+    *bad = 0;
+    if (excess_path(nl, pos, s->id, s->n, skip, &e[0], &e[1], bad, &ch, &near, path)) return -1;
+    count[0] = ch.n;
+    count[1] = near.n;
+    return 0;
 }
 
 int st_nlist_valid(const st_sim *s, const double *pos) {
@@ -543,7 +577,10 @@ static scan_fn scan_pick(void) {
 
 static scan_fn scan;
 
-void st_nlist_use_scalar(int on) { scan = on ? scan_scalar : scan_pick(); }
+void st_nlist_use_scalar(int on) {
+    scan = on ? scan_scalar : scan_pick();
+    excess_vec = on ? 0 : excess_pick();
+}
 
 /* The first of bc[e0 .. e1) above i (bin_cells is ascending within a bin). */
 static inline int first_after(const int *bc, int e0, int e1, int i) {

@@ -101,11 +101,12 @@ check "bench perf: a scene given as the snapshot is refused before running, sayi
 # scalar ones over a whole run: the same cells, bit for bit.
 "$bin" run paper-fill --hours 40 --seed 7 --dump-cells "$tmp/vec.json" --quiet >/dev/null
 STRATUM_NO_AVX512=1 STRATUM_NO_AVX2=1 "$bin" run paper-fill --hours 40 --seed 7 --dump-cells "$tmp/sca.json" --quiet >/dev/null
-check "paper-fill 40 h: the vector kernels and the scalar ones give byte-identical cells (more than 100)" \
-  py "$tmp/vec.json" "$tmp/sca.json" <<'PY'
+STRATUM_NO_AVX512=1 "$bin" run paper-fill --hours 40 --seed 7 --dump-cells "$tmp/avx2.json" --quiet >/dev/null
+check "paper-fill 40 h: the vector kernels (this CPU's best, and AVX2 alone) and the scalar ones give byte-identical cells (more than 100)" \
+  py "$tmp/vec.json" "$tmp/sca.json" "$tmp/avx2.json" <<'PY'
 import json, sys
-a, b = open(sys.argv[1], "rb").read(), open(sys.argv[2], "rb").read()
+a, b, c = (open(f, "rb").read() for f in sys.argv[1:4])
 n = len(json.loads(a)["cells"])
-sys.exit(0 if a == b and n > 100 else 1)
+sys.exit(0 if a == b == c and n > 100 else 1)
 PY
 [ $fails -eq 0 ]

@@ -176,8 +176,8 @@ static void check_equivalence(st_sim *s, const char *what) {
     s->nl.skin_set = 0;
     CHECK(same, "%s: forces bit-identical for skins 0.01, 0.1, 0.7, 1.5 CD", what);
 
-    /* 3b. The scalar packing and list scan (what runs without AVX-512) give
-     * the same bits, and build the same list, as the ones this CPU picks. */
+    /* 3b. The scalar packing and list scan (what runs without AVX2) give the
+     * same bits, and build the same list, as the ones this CPU picks. */
     st_kernel_use_scalar(1);
     force_rebuild(s);
     opt_pairs(s, pos, G);
@@ -860,6 +860,71 @@ static void check_scan_chunks(json_t *snap150) {
     json_decref(tiled);
 }
 
+/* The list's validity pass, vector paths against the scalar one
+ * (st_nlist_excess_path): trial positions around the build's, a tenth of the
+ * cells moved by about their allowance (so some are near it or beyond),
+ * some slots given another cell (the repair's pass), one trial with a NaN:
+ * the same two largest excesses, bit for bit, the same verdict and the same
+ * slots, in order. */
+static void check_excess_paths(st_sim *s, const char *what) {
+    const int n = s->n, cap = 4096;
+    CHECK(st_nlist_build(s, s->pos, ST_NL_SKIN) == 0, "%s: list built for the validity pass", what);
+    double *trial = malloc(sizeof(double) * 3 * (size_t)n);
+    int *sl[2], *nr[2];
+    for (int p = 0; p < 2; p++) sl[p] = malloc(sizeof(int) * cap), nr[p] = malloc(sizeof(int) * cap);
+    unsigned long long st = 4242;
+    int paths = 0, mismatch = 0, trials = 0, nan_bad = 1;
+    long slots = 0, nears = 0, invalid = 0;
+    for (int path = 1; path <= 2; path++) {
+        double e[2];
+        int bad, c[2];
+        if (st_nlist_excess_path(s, s->pos, 0, path, e, &bad, sl[0], nr[0], cap, c)) continue;
+        paths++;
+        for (int k = 0; k < 60; k++) {
+            for (int i = 0; i < n; i++) {
+                double hmax = s->nl.h[i], a = urand(&st) < 0.1 ? hmax * (0.8 + 0.3 * urand(&st)) : 0.2 * hmax * urand(&st);
+                double ux = urand(&st) - 0.5, uy = urand(&st) - 0.5, uz = urand(&st) - 0.5;
+                double u = sqrt(ux * ux + uy * uy + uz * uz) + 1e-300;
+                trial[3 * i] = s->pos[3 * i] + a * ux / u;
+                trial[3 * i + 1] = s->pos[3 * i + 1] + a * uy / u;
+                trial[3 * i + 2] = s->pos[3 * i + 2] + a * uz / u;
+            }
+            if (k == 7) trial[3 * (n / 2) + 1] = NAN;
+            const int skip = k % 2;
+            long long saved[3];
+            const int at[3] = {3, n / 3, n - 2};
+            if (skip)
+                for (int q = 0; q < 3; q++) saved[q] = s->id[at[q]], s->id[at[q]] = -1000 - q;
+            double e0[2], e1[2];
+            int b0, b1, c0[2], c1[2];
+            st_nlist_excess_path(s, trial, skip, 0, e0, &b0, sl[0], nr[0], cap, c0);
+            st_nlist_excess_path(s, trial, skip, path, e1, &b1, sl[1], nr[1], cap, c1);
+            if (skip)
+                for (int q = 0; q < 3; q++) s->id[at[q]] = saved[q];
+            trials++;
+            int same = b0 == b1 && c0[0] == c1[0] && c0[1] == c1[1] &&
+                       !memcmp(sl[0], sl[1], sizeof(int) * (size_t)(c0[0] < cap ? c0[0] : cap)) &&
+                       !memcmp(nr[0], nr[1], sizeof(int) * (size_t)(c0[1] < cap ? c0[1] : cap));
+            if (k == 7) nan_bad &= b0 && b1;
+            else same &= !memcmp(e0, e1, sizeof e0); /* (e is unspecified when bad) */
+            mismatch += !same;
+            slots += c0[0];
+            nears += c0[1];
+            invalid += !b0 && e0[0] + e0[1] >= 0;
+        }
+    }
+    if (paths)
+        CHECK(mismatch == 0 && nan_bad && slots > 0 && nears > 0 && invalid > 0,
+              "%s: the validity pass, %d vector path(s) against the scalar one over %d trials: the same two largest "
+              "excesses, verdicts and slots (%d differ; %ld changed slots, %ld near their allowance, %ld lists "
+              "invalid; a NaN: bad on both)",
+              what, paths, trials, mismatch, slots, nears, invalid);
+    else
+        printf("# %s: no vector validity pass on this CPU\n", what);
+    free(trial);
+    for (int p = 0; p < 2; p++) free(sl[p]), free(nr[p]);
+}
+
 int main(void) {
     check_exp_log();
     check_adh_table();
@@ -906,6 +971,7 @@ int main(void) {
               s->nl.builds, s->steps);
         check_equivalence(s, "paper-fill at 150 h");
         check_list_complete(s, 0, "paper-fill at 150 h (allowances from the run's history)");
+        check_excess_paths(s, "paper-fill at 150 h");
         json_t *snap150 = st_sim_snapshot(s);
         st_sim_free(s);
         check_threads(snap150);
