@@ -555,16 +555,6 @@ ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restr
  * yet picked. */
 static int law_vec = -1;
 
-static int law_pick(void) {
-#if ST_HAVE_AVX512
-    if (st_avx512_usable()) return 2;
-#endif
-#if ST_HAVE_AVX2
-    if (st_avx2_usable()) return 1;
-#endif
-    return 0;
-}
-
 int st_kernel_adh_path(const st_adh_table *t, long m, double *X, double *Y, double *Z, int path) {
     if (t->deg < 0) return -1;
     if (path == 0) law_adh_table(m, X, Y, Z, t);
@@ -586,7 +576,7 @@ static void law_adh(long m, double *restrict X, double *restrict Y, double *rest
         law_adh_formula(m, X, Y, Z, P);
         return;
     }
-    if (law_vec < 0) law_vec = law_pick(); /* the same value every time: a benign race */
+    if (law_vec < 0) law_vec = st_vec_level(); /* the same value every time: a benign race */
 #if ST_HAVE_AVX512
     if (law_vec == 2) {
         law_adh_table_avx512(m, X, Y, Z, P->tab);
@@ -808,7 +798,7 @@ static pack_fn pack;
 
 void st_kernel_use_scalar(int on) {
     pack = on ? pack_scalar : pack_pick();
-    law_vec = on ? 0 : law_pick();
+    law_vec = on ? 0 : st_vec_level();
     st_nlist_use_scalar(on);
 }
 

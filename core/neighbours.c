@@ -243,16 +243,6 @@ ST_AVX2 static void excess_top2_avx2(const double *pos, const double *ref, const
  * yet picked (st_nlist_use_scalar sets it). */
 static int excess_vec = -1;
 
-static int excess_pick(void) {
-#if ST_HAVE_AVX512
-    if (st_avx512_usable()) return 2;
-#endif
-#if ST_HAVE_AVX2
-    if (st_avx2_usable()) return 1;
-#endif
-    return 0;
-}
-
 /* excess_top2 over cells [0, n) by path (as excess_vec); -1 where this CPU
  * or build lacks it. */
 static int excess_path(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
@@ -279,7 +269,7 @@ static int excess_path(const st_nlist *nl, const double *pos, const long long *i
  * with skip = 1). */
 static void excess_pass(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
                         double *e2, int *bad, chg_t *ch, chg_t *near) {
-    if (excess_vec < 0) excess_vec = excess_pick(); /* the same value every time: a benign race */
+    if (excess_vec < 0) excess_vec = st_vec_level(); /* the same value every time: a benign race */
     excess_path(nl, pos, id, n, skip, e1, e2, bad, ch, near, excess_vec);
 }
 
@@ -579,7 +569,7 @@ static scan_fn scan;
 
 void st_nlist_use_scalar(int on) {
     scan = on ? scan_scalar : scan_pick();
-    excess_vec = on ? 0 : excess_pick();
+    excess_vec = on ? 0 : st_vec_level();
 }
 
 /* The first of bc[e0 .. e1) above i (bin_cells is ascending within a bin). */

@@ -43,6 +43,9 @@ static inline int st_avx2_usable(void) {
     return !getenv("STRATUM_NO_AVX2") && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
 }
 
+/* The widest vector paths this CPU runs: 2 AVX-512, 1 AVX2, 0 neither. */
+static inline int st_vec_level(void) { return st_avx512_usable() ? 2 : st_avx2_usable(); }
+
 /* AVX2 has no compress: the int32 lanes of a 4-bit mask moved to the front
  * by one pshufb with these bytes (the rest zero). */
 static const unsigned char st_lut_ep4[16][16] __attribute__((aligned(16), unused)) = {
@@ -119,6 +122,7 @@ static inline __mmask8 st_live8(long left) { return left >= 8 ? 0xff : (__mmask8
 #else
 #define ST_HAVE_AVX512 0
 #define ST_HAVE_AVX2 0
+static inline int st_vec_level(void) { return 0; }
 #endif
 
 #endif
