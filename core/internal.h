@@ -424,8 +424,6 @@ size_t st_nlist_memory(const st_nlist *nl);
 /* forces.c */
 /* Velocities vel = F(pos)/eta for all cells at positions pos (3n). Uses the
  * cells' types, ages, pairs and attachments as they are. */
-/* A zeroed st_sim, aligned as its type asks (the adhesion table's rows: 32 bytes); free() frees it. */
-st_sim *st_sim_calloc(void);
 void st_rhs(st_sim *s, const double *pos, double *vel);
 /* The serial pair kernel over rows r0 .. r1 - 1 alone, added into f (no
  * dividing pairs); the list valid at pos; returns the pairs in range. For
@@ -499,6 +497,7 @@ st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */
 st_status st_sim_step_one(st_sim *s, st_error *err);
 void st_sim_wrap(st_sim *s, double *pos);
+st_sim *st_sim_calloc(void); /* zeroed, aligned as the type asks (the adhesion table's rows: 32 bytes); free() frees it */
 
 /* stats.c */
 st_status st_stats_init(st_sim *s);

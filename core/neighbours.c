@@ -243,25 +243,22 @@ ST_AVX2 static void excess_top2_avx2(const double *pos, const double *ref, const
  * yet picked (st_nlist_use_scalar sets it). */
 static int excess_vec = -1;
 
-/* excess_top2 over cells [0, n) by path (as excess_vec); -1 where this CPU
- * or build lacks it. */
-static int excess_path(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
-                       double *e2, int *bad, chg_t *ch, chg_t *near, int path) {
+/* excess_top2 over cells [0, n) by path (as excess_vec; one this CPU runs). */
+static void excess_path(const st_nlist *nl, const double *pos, const long long *id, int n, int skip, double *e1,
+                        double *e2, int *bad, chg_t *ch, chg_t *near, int path) {
 #if ST_HAVE_AVX512
-    if (path == 2 && st_avx512_usable()) {
+    if (path == 2) {
         excess_top2_avx512(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
-        return 0;
+        return;
     }
 #endif
 #if ST_HAVE_AVX2
-    if (path == 1 && st_avx2_usable()) {
+    if (path == 1) {
         excess_top2_avx2(pos, nl->ref, nl->h, id, nl->ref_id, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
-        return 0;
+        return;
     }
 #endif
-    if (path != 0) return -1;
     excess_top2(pos, nl->ref, nl->h, id, nl->ref_id, 0, n, nl->w, nl->d, skip, e1, e2, bad, ch, near);
-    return 0;
 }
 
 /* The two largest excesses of cells [0, n) into *e1 >= *e2, vectorised
@@ -275,11 +272,19 @@ static void excess_pass(const st_nlist *nl, const double *pos, const long long *
 
 int st_nlist_excess_path(const st_sim *s, const double *pos, int skip, int path, double e[2], int *bad, int *slots,
                          int *nears, int cap, int count[2]) {
+    int ok = path == 0;
+#if ST_HAVE_AVX2
+    ok |= path == 1 && st_avx2_usable();
+#endif
+#if ST_HAVE_AVX512
+    ok |= path == 2 && st_avx512_usable();
+#endif
+    if (!ok) return -1;
     const st_nlist *nl = &s->nl;
     chg_t ch = {slots, 0, cap}, near = {nears, 0, cap};
     e[0] = e[1] = -INFINITY;
     *bad = 0;
-    if (excess_path(nl, pos, s->id, s->n, skip, &e[0], &e[1], bad, &ch, &near, path)) return -1;
+    excess_path(nl, pos, s->id, s->n, skip, &e[0], &e[1], bad, &ch, &near, path);
     count[0] = ch.n;
     count[1] = near.n;
     return 0;

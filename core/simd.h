@@ -1,9 +1,8 @@
 /* simd.h -- the AVX-512 and AVX2 pieces shared by the force kernel's
  * packing (forces.c), the neighbour-list scan and its validity pass
- * (neighbours.c). Each has a scalar
- * twin doing lane by lane the same IEEE operations, so both paths give the
- * same bits; ST_HAVE_AVX512 and ST_HAVE_AVX2 are 0 where the compiler
- * cannot target them. */
+ * (neighbours.c). Each has a scalar twin doing lane by lane the same IEEE
+ * operations, so every path gives the same bits; ST_HAVE_AVX512 and
+ * ST_HAVE_AVX2 are 0 where the compiler cannot target them. */
 #ifndef ST_SIMD_H
 #define ST_SIMD_H
 
