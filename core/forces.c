@@ -489,10 +489,10 @@ ST_AVX2 static inline void adh_finish4(double *X, double *Y, double *Z, __m256d 
  * coefficients at a time, transposed 4 x 4 into registers (horner4); the
  * rows are zero above deg, and fma(0, t, c) = c, so Horner from coefficient
  * 4G + 3 down gives the bits of st_adh_eval. ST_ADH_GROUPS groups of four
- * pairs at a time, their Horner chains (4 G + 4 dependent fmas each, 4 G
- * + 1 from c_deg when deg = 4 G + 1: horner_top2) interleaved: the chain's latency, not the arithmetic, bounds one group
- * (3 groups: 0.89 of 1 group's kernel time on base10, Zen 3; 2: 0.92; 4:
- * 0.90). The tail by st_adh_eval. */
+ * pairs at a time, their Horner chains (4 G + 4 dependent fmas each; 4 G + 1
+ * from c_deg when deg = 4 G + 1, horner_top2) interleaved: one chain's
+ * latency bounds a lone group (3 groups: 0.89 of 1 group's kernel time on
+ * base10, Zen 3; 2: 0.92; 4: 0.90). The tail by st_adh_eval. */
 #define ST_ADH_GROUPS 3
 
 /* The top two coefficients 4 G, 4 G + 1 of four lanes' pieces (16-byte
@@ -737,7 +737,8 @@ ST_AVX2 static inline void pack4(int live, __m256d gx, __m256d gy, __m256d gz, _
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
     int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
     int mr = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, one, _CMP_LT_OQ));
-    int ma = ok & _mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(d2, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, rc2, _CMP_LT_OQ)));
+    int ma = ok & _mm256_movemask_pd(
+                      _mm256_and_pd(_mm256_cmp_pd(d2, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, rc2, _CMP_LT_OQ)));
     put4(R, *nr, mr, dx, dy, dz, j);
     put4(A, *na, ma, dx, dy, dz, j);
     *nr += __builtin_popcount(mr);

@@ -497,7 +497,8 @@ st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */
 st_status st_sim_step_one(st_sim *s, st_error *err);
 void st_sim_wrap(st_sim *s, double *pos);
-st_sim *st_sim_calloc(void); /* zeroed, aligned as the type asks (the adhesion table's rows: 32 bytes); free() frees it */
+/* A zeroed st_sim, aligned as its type asks (the adhesion table's rows: 32 bytes); free() frees it. */
+st_sim *st_sim_calloc(void);
 
 /* stats.c */
 st_status st_stats_init(st_sim *s);
