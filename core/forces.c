@@ -622,6 +622,16 @@ static void pack_scalar(const double *restrict pos, const int *restrict start, c
     }
 }
 
+#if ST_HAVE_AVX512
+#define AVX512 ST_AVX512
+
+AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
+    _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
+    _mm512_storeu_pd(L->y + q, _mm512_maskz_compress_pd(mk, y));
+    _mm512_storeu_pd(L->z + q, _mm512_maskz_compress_pd(mk, z));
+    _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
+}
+
 /* r_j of the m cells idx into 3 columns (scalar loads: faster than gathers
  * here). */
 static inline void copy_rj(const double *restrict pos, const int *restrict idx, long m, double *restrict X,
@@ -632,32 +642,6 @@ static inline void copy_rj(const double *restrict pos, const int *restrict idx, 
         Y[k] = pj[1];
         Z[k] = pj[2];
     }
-}
-
-/* Rows i0 .. i1 - 1 in order with little free room between them (a build
- * lays a block's rows back to back; the free room holds cells), their span
- * within the scratch K: their r_j can be copied as one run, the room
- * included, row i's candidates at start[i] - start[i0] (no loop exit per
- * row). */
-static inline int pack_flat(const int *restrict start, const int *restrict stop, int i0, int i1, long K) {
-    const long span = stop[i1 - 1] - start[i0];
-    long gap = span;
-    int flat = 1;
-    for (int i = i0; i < i1; i++) {
-        flat &= i == i0 || start[i] >= stop[i - 1];
-        gap -= stop[i] - start[i];
-    }
-    return flat & (gap <= ST_NL_GAPMAX && span + 8 <= K);
-}
-
-#if ST_HAVE_AVX512
-#define AVX512 ST_AVX512
-
-AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
-    _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
-    _mm512_storeu_pd(L->y + q, _mm512_maskz_compress_pd(mk, y));
-    _mm512_storeu_pd(L->z + q, _mm512_maskz_compress_pd(mk, z));
-    _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
 }
 
 /* A with AVX-512: r_j first copied (scalar loads: faster than gathers here)
@@ -671,11 +655,20 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
     const st_box8 box = st_box8_set(P->w, P->d);
     const __m512d rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
     double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
-    /* The rows as one run (pack_flat), else one after another. */
-    const long base = start[i0];
-    const int flat = pack_flat(start, stop, i0, i1, K);
+    /* The rows in order with little free room between them (a build lays a
+     * block's rows back to back; the free room holds cells): copied as one
+     * run, the room included, row i's candidates at start[i] - start[i0] (no
+     * loop exit per row); else row by row, one after another. */
+    const long base = start[i0], span = stop[i1 - 1] - base;
+    long gap = span;
+    int flat = 1;
+    for (int i = i0; i < i1; i++) {
+        flat &= i == i0 || start[i] >= stop[i - 1];
+        gap -= stop[i] - start[i];
+    }
+    flat &= gap <= ST_NL_GAPMAX && span + 8 <= K;
     long g = 0;
-    if (flat) copy_rj(pos, nbr + base, stop[i1 - 1] - base, GX, GY, GZ);
+    if (flat) copy_rj(pos, nbr + base, span, GX, GY, GZ);
     else
         for (int i = i0; i < i1; i++) { /* the rows one after another */
             copy_rj(pos, nbr + start[i], stop[i] - start[i], GX + g, GY + g, GZ + g);
@@ -727,13 +720,13 @@ ST_AVX2 static inline void put4(plist *L, long q, int mk, __m256d x, __m256d y, 
     _mm_storeu_si128((__m128i *)(L->j + q), _mm_shuffle_epi8(j, _mm_load_si128((const __m128i *)st_lut_ep4[mk])));
 }
 
-/* Four candidates of row i: r_j (x, y, z) and j, the lanes not in `live`
- * ignored; appended to R and A as pack_scalar does. */
-ST_AVX2 static inline void pack4(int live, __m256d gx, __m256d gy, __m256d gz, __m128i j, __m256d xi, __m256d yi,
+/* Four candidates of row i: r_j (rx, ry, rz) and j, the lanes not in
+ * `live` ignored; appended to R and A as pack_scalar does. */
+ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, __m128i j, __m256d xi, __m256d yi,
                                  __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d one,
                                  __m256d rc2, plist *R, plist *A, long *nr, long *na) {
-    __m256d dx = st_min_image4(_mm256_sub_pd(gx, xi), w, iw), dy = st_min_image4(_mm256_sub_pd(gy, yi), d, id),
-            dz = _mm256_sub_pd(gz, zi);
+    __m256d dx = st_min_image4(_mm256_sub_pd(rx, xi), w, iw), dy = st_min_image4(_mm256_sub_pd(ry, yi), d, id),
+            dz = _mm256_sub_pd(rz, zi);
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
     int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
     int mr = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, one, _CMP_LT_OQ));
@@ -748,7 +741,8 @@ ST_AVX2 static inline void pack4(int live, __m256d gx, __m256d gy, __m256d gz, _
 /* A with AVX2: 4 candidates of a row at a time, r_j loaded straight from
  * pos (st_load_rj4), the tail's dead lanes reading cell i; the same operations
  * as pack_scalar lane by lane, so the same lists. Writes up to 4 lanes
- * beyond each list's end. */
+ * beyond each list's end. G, K: the AVX-512 version's scratch (unused
+ * here). */
 ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
                               plist *R, plist *A, double *restrict G, long K) {
