@@ -739,7 +739,10 @@ ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, _
 }
 
 /* A with AVX2: 4 candidates of a row at a time, r_j loaded straight from
- * pos (st_load_rj4), the tail's dead lanes reading cell i; the same operations
+ * pos (st_load_rj4); the tail as the row's last four with the lanes already
+ * packed masked off (a row of fewer than four: the dead lanes read cell i;
+ * 0.98-0.99 of the kernel's time on the fill, against a tail of its own
+ * everywhere); the same operations
  * as pack_scalar lane by lane, so the same lists. Writes up to 4 lanes
  * beyond each list's end. G, K: the AVX-512 version's scratch (unused
  * here). */
@@ -763,7 +766,13 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
             st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
             pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, one, rc2, R, A, &nr, &na);
         }
-        if (k < e) {
+        if (k < e && e >= 4) { /* the row's last four, those already packed masked off */
+            const int left = (int)(e - k);
+            k = e - 4;
+            st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
+            pack4((0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
+                  iw, d, id, one, rc2, R, A, &nr, &na);
+        } else if (k < e) { /* a row of fewer than four */
             const int left = (int)(e - k);
             int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
             st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
