@@ -119,7 +119,7 @@ typedef struct {
     int rep, adh, paper;
     double k, lfloor, alpha, gamma, c, ec;   /* ec = exp(-gamma c^2) */
     double m, ld;
-    const st_adh_table *tab;                  /* the adhesion law as a table, or NULL: the formula */
+    const st_law_table *tab;                  /* the pair law as a table, or NULL: the formulas */
     long npairs, clamps, zero;
     double *lam;                              /* per-cell stiffness sums (mode 1) */
     st_pair_fn fn;                            /* visitor (mode 2) */
@@ -230,7 +230,7 @@ static void ctx_init(const st_sim *s, pctx *c) {
     c->ec = exp(-p->gamma * c->c * c->c);
     c->m = p->m;
     c->ld = p->spring_length;
-    c->tab = s->adh.ready && s->adh.deg >= 0 ? &s->adh : NULL;
+    c->tab = s->law.ready && s->law.deg >= 0 ? &s->law : NULL;
 }
 
 /* ----- fast exp and log for the kernel ---------------------------------------
@@ -311,41 +311,40 @@ double st_kernel_log(double x) { return fast_log(x); }
 /* ----- the pair kernel over the Verlet list: its parameters -------------- */
 
 typedef struct {
-    double w, d, rc2, k, lfloor, alpha, gamma, c, ec;
+    double w, d, cut2, k, lfloor, alpha, gamma, c, ec;
     int rep, adh, paper;
-    const st_adh_table *tab; /* NULL: the adhesion formula */
+    const st_law_table *tab; /* NULL: the formulas */
 } lawp;
 
 typedef struct { long npairs, clamps, zero; } lawc;
 
 #define KERNEL_CLONES ST_CLONES /* simd.h */
 
-/* ----- the kernel: lanes packed by the branch of the law -------------------
+/* ----- the kernel: the pairs in range packed, then one law -----------------
  *
  * Per block of ST_SER_BLOCK rows (parallel.threads = 1: all rows in order;
  * > 1: the blocks of each chunk, into the chunk's partials):
  *  A. pack (one pass; AVX-512 compress where the CPU has it, AVX2 and a
  *     table of permutes where it has that, else a branch-free scalar loop,
- *     all building the same lists): for every
- *     candidate j of row i, r_j - r_i (minimum image) and d^2; the repulsive
- *     (d < 1) and the adhesive (1 <= d < rc) ones appended, in list order, to
- *     two packed lists (d^2, r_j - r_i, j), with the list lengths at every row
- *     end; candidates beyond the cut-off (and the masked dividing pair) drop
- *     out here;
- *  B. law_rep / law_adh (vectorised, one clone per instruction set): the
- *     force g(d) u of every packed pair, the log only for the repulsive ones,
- *     the adhesion law's table (adhesion_table.c: AVX-512, AVX2 or C, the
- *     same bits; the two exps of the formula where no table fits) only for
- *     the adhesive ones, written over r_j - r_i;
- *  C. scatter (scalar): the repulsive pairs of the block, row by row in list
- *     order, then the adhesive ones: summed per row into a register and added
- *     to cell i at the row's end, subtracted from cell j as they come.
- * The order of every sum is fixed by the positions (which branch a pair is
- * in) and the array order alone, never by when the list was built (pairs
- * beyond the cut-off never reach C), so a restored run goes on
- * bit-identically. Lanes are independent IEEE operations (fma() only where
- * written, one rounding on every instruction set; -ffp-contract=off), so
- * every clone and both packings give the same bits. */
+ *     all building the same list): for every candidate j of row i, r_j - r_i
+ *     (minimum image) and d^2; the pairs with d^2 < cut2 (rc^2, or 1 without
+ *     adhesion) appended, in list order, to one packed list (r_j - r_i, j),
+ *     with its length at every row end; candidates beyond the cut-off (and
+ *     the masked dividing pair) drop out here;
+ *  B. law (AVX2, or C, the same bits): the force (g/d) (r_j - r_i) of every
+ *     packed pair, written over r_j - r_i: the table of law_table.c, one
+ *     polynomial in d^2 for both branches (no square root, division, log or
+ *     exp), the formula (law_slow) for the few closer than ST_LAW_DLO; the
+ *     formulas for every pair where no table fits;
+ *  C. scatter (scalar): the block's pairs row by row in list order, summed
+ *     per row into a register and added to cell i at the row's end,
+ *     subtracted from cell j as they come.
+ * The order of every sum is fixed by the positions and the array order
+ * alone, never by when the list was built (pairs beyond the cut-off never
+ * reach C), so a restored run goes on bit-identically. Lanes are
+ * independent IEEE operations (fma() only where written, one rounding on
+ * every instruction set; -ffp-contract=off), so every path gives the same
+ * bits. */
 
 typedef struct {
     double *x, *y, *z; /* r_j - r_i (kcap each), then the force on i */
@@ -353,104 +352,80 @@ typedef struct {
     int *rb;           /* the list's length at each row end (ST_SER_BLOCK + 1) */
 } plist;
 
-/* Repulsion, l = 1 (dividing pairs are masked out): x y z = r_j - r_i in
- * (d^2 recomputed with the packing's operations, so the same bits), the force
- * on i out. Returns clamps; *zero counts d = 0 (direction e_z, from i to
- * j > i). */
-KERNEL_CLONES
-static long law_rep(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P,
-                    long *zero_) {
-    const double kk = P->k, lfloor = P->lfloor;
-    long clamps = 0, zero = 0;
-    for (long k = 0; k < m; k++) {
-        double d2 = X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k];
-        int z0 = d2 == 0;
-        zero += z0;
-        double dd = sqrt(d2), inv = z0 ? 1.0 : 1.0 / dd;
-        double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
-        int cl = arg < lfloor;
-        clamps += cl;
-        arg = cl ? lfloor : arg;
-        double g = kk * fast_log(arg) * inv; /* g / d */
-        X[k] = z0 ? 0.0 : g * X[k];
-        Y[k] = z0 ? 0.0 : g * Y[k];
-        Z[k] = z0 ? g : g * Z[k];
+/* Repulsion, l = 1, by the formula (the pairs closer than ST_LAW_DLO, and
+ * every one where no table fits): r_j - r_i in, the force on i into *fx..;
+ * counts a clamp of the log's argument and d = 0 (direction e_z, from i to
+ * j > i). Without repulsion: no force (d = 0 still counted). */
+static inline void law_slow(double x, double y, double z, double kk, double lfloor, int rep, double *fx, double *fy,
+                            double *fz, lawc *C) {
+    double d2 = x * x + y * y + z * z;
+    int z0 = d2 == 0;
+    C->zero += z0;
+    if (!rep) {
+        *fx = *fy = *fz = 0.0;
+        return;
     }
-    *zero_ += zero;
-    return clamps;
+    double dd = sqrt(d2), inv = z0 ? 1.0 : 1.0 / dd;
+    double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
+    int cl = arg < lfloor;
+    C->clamps += cl;
+    arg = cl ? lfloor : arg;
+    double g = kk * fast_log(arg) * inv; /* g / d */
+    *fx = z0 ? 0.0 : g * x;
+    *fy = z0 ? 0.0 : g * y;
+    *fz = z0 ? g : g * z;
 }
 
-/* Adhesion, l = 1, 1 <= d < rc: as law_rep. The formula: a square root,
- * a division and two exps per pair (scenes whose law the table cannot fit). */
+/* One pair by the table (law_table.c), or the formula below ST_LAW_DLO. */
+static inline void law_pair(double *X, double *Y, double *Z, const st_law_table *restrict t, lawc *C) {
+    double x = *X, y = *Y, z = *Z, d2 = x * x + y * y + z * z;
+    if (d2 < t->d2lo) {
+        law_slow(x, y, z, t->k, t->lfloor, t->rep, X, Y, Z, C);
+        return;
+    }
+    double g = st_law_eval(t, d2);
+    *X = g * x;
+    *Y = g * y;
+    *Z = g * z;
+}
+
+/* B, portable: pair by pair. */
 KERNEL_CLONES
-static void law_adh_formula(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
+static void law_table(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                      const st_law_table *restrict t, lawc *C) {
+    for (long k = 0; k < m; k++) law_pair(X + k, Y + k, Z + k, t, C);
+}
+
+/* B where no table fits (very narrow adhesion): the formulas, a square root,
+ * a division and a log or two exps per pair. */
+KERNEL_CLONES
+static void law_formula(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P,
+                        lawc *C) {
     const double alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
     const int paper = P->paper;
     for (long k = 0; k < m; k++) {
-        double dd = sqrt(X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]), sep = dd - 1.0;
+        double x = X[k], y = Y[k], z = Z[k], d2 = x * x + y * y + z * z;
+        if (d2 < 1.0) {
+            law_slow(x, y, z, P->k, P->lfloor, P->rep, X + k, Y + k, Z + k, C);
+            continue;
+        }
+        double dd = sqrt(d2), sep = dd - 1.0;
         double b = paper ? sep : 2.0 * sep, bc = b + cc;
         /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
         double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
-        double g = -alpha * (bc * e1 - cc * e2) * (1.0 / dd); /* g / d */
-        X[k] = g * X[k];
-        Y[k] = g * Y[k];
-        Z[k] = g * Z[k];
+        double g = P->adh ? -alpha * (bc * e1 - cc * e2) * (1.0 / dd) : 0.0; /* g / d */
+        X[k] = g * x;
+        Y[k] = g * y;
+        Z[k] = g * z;
     }
 }
-
-/* The table (adhesion_table.c): g/d = u^2 H(u), u = d^2 - 1, by
- * st_adh_eval; no square root, division or exp. */
-KERNEL_CLONES
-static void law_adh_table(long m, double *restrict X, double *restrict Y, double *restrict Z,
-                          const st_adh_table *restrict t) {
-    for (long k = 0; k < m; k++) {
-        double g = st_adh_eval(t, X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]);
-        X[k] = g * X[k];
-        Y[k] = g * Y[k];
-        Z[k] = g * Z[k];
-    }
-}
-
-#if ST_HAVE_AVX512
-/* The same with AVX-512, 8 pairs at a time: the piece's coefficients picked
- * from the table's two halves by vpermt2pd (the piece index in the low bits
- * of floor(s) + 2^52), the operations of st_adh_eval lane by lane, so the
- * same bits. */
-ST_AVX512 static void law_adh_table_avx512(long m, double *restrict X, double *restrict Y, double *restrict Z,
-                                           const st_adh_table *restrict t) {
-    const int D = t->deg;
-    const __m512d one = _mm512_set1_pd(1.0), two = _mm512_set1_pd(2.0), iw = _mm512_set1_pd(t->iw),
-                  top = _mm512_set1_pd(ST_ADH_PIECES - 1), sh = _mm512_set1_pd(0x1p52);
-    const double *co = &t->co[0][0];
-    for (long k = 0; k < m; k += 8) {
-        __mmask8 live = st_live8(m - k);
-        __m512d x = _mm512_maskz_loadu_pd(live, X + k), y = _mm512_maskz_loadu_pd(live, Y + k),
-                z = _mm512_maskz_loadu_pd(live, Z + k);
-        __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)), _mm512_mul_pd(z, z));
-        __m512d u = _mm512_sub_pd(d2, one), s = _mm512_mul_pd(u, iw);
-        __m512d fl = _mm512_min_pd(_mm512_roundscale_pd(s, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC), top);
-        __m512i idx = _mm512_castpd_si512(_mm512_add_pd(fl, sh));
-        __m512d tt = _mm512_fmsub_pd(two, _mm512_sub_pd(s, fl), one);
-        const double *c = co + D * ST_ADH_PIECES;
-        __m512d h = _mm512_permutex2var_pd(_mm512_loadu_pd(c), idx, _mm512_loadu_pd(c + 8));
-        for (int q = D - 1; q >= 0; q--) {
-            c = co + q * ST_ADH_PIECES;
-            h = _mm512_fmadd_pd(h, tt, _mm512_permutex2var_pd(_mm512_loadu_pd(c), idx, _mm512_loadu_pd(c + 8)));
-        }
-        __m512d g = _mm512_mul_pd(_mm512_mul_pd(u, u), h);
-        _mm512_mask_storeu_pd(X + k, live, _mm512_mul_pd(g, x));
-        _mm512_mask_storeu_pd(Y + k, live, _mm512_mul_pd(g, y));
-        _mm512_mask_storeu_pd(Z + k, live, _mm512_mul_pd(g, z));
-    }
-}
-#endif
 
 #if ST_HAVE_AVX2
 /* One step of the Horner sum of four lanes' pieces: coefficients 4 g .. 4 g
  * + 3 of rows r0 .. r3, transposed 4 x 4 into registers, from the top. */
 ST_AVX2 static inline __m256d horner4(__m256d h, __m256d tt, const double *r0, const double *r1, const double *r2,
                                       const double *r3) {
-    __m256d a = _mm256_loadu_pd(r0), b = _mm256_loadu_pd(r1), c = _mm256_loadu_pd(r2), d = _mm256_loadu_pd(r3);
+    __m256d a = _mm256_load_pd(r0), b = _mm256_load_pd(r1), c = _mm256_load_pd(r2), d = _mm256_load_pd(r3);
     __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b), t2 = _mm256_unpacklo_pd(c, d),
             t3 = _mm256_unpackhi_pd(c, d);
     h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x31));
@@ -459,148 +434,118 @@ ST_AVX2 static inline __m256d horner4(__m256d h, __m256d tt, const double *r0, c
     return _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x20));
 }
 
-/* Four pairs' u = d^2 - 1, Horner variable tt and piece rows. */
-ST_AVX2 static inline __m256d adh_setup4(const double *X, const double *Y, const double *Z, const st_adh_table *t,
-                                         __m256d *tt, const double **r) {
-    const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), iw = _mm256_set1_pd(t->iw),
-                  top = _mm256_set1_pd(ST_ADH_PIECES - 1);
+/* B with AVX2, four pairs at a time: st_law_eval lane by lane (the branch
+ * by blends; the four lanes' rows, 64 bytes each, read four coefficients at
+ * a time and transposed 4 x 4 into registers: AVX2 has no two-table permute,
+ * and gathers are slow), so the same bits. In two passes over the block's
+ * pairs: the first computes every lane's row, t and v or v^2 into the
+ * scratch S (3 columns of K), the second reads the rows and sums Horner's
+ * rule, two groups at a time. As one pass the row's address waits on the
+ * arithmetic before it and the loop is bound by that chain's latency (0.69
+ * of its time as two passes, on Zen 3, the law alone). The lanes closer
+ * than ST_LAW_DLO (rare: flagged in the first pass) take law_slow in the
+ * second; the tail, law_pair. */
+ST_AVX2 static inline void law_row4(double *restrict X, double *restrict Y, double *restrict Z, const double *TT,
+                                    const double *MU, const int *IX, int slow, const st_law_table *restrict t,
+                                    lawc *C) {
+    const double *c = &t->co[0][0];
+    const double *r0 = c + 8 * IX[0], *r1 = c + 8 * IX[1], *r2 = c + 8 * IX[2], *r3 = c + 8 * IX[3];
+    __m256d tt = _mm256_loadu_pd(TT);
+    __m256d h = horner4(_mm256_setzero_pd(), tt, r0 + 4, r1 + 4, r2 + 4, r3 + 4);
+    h = horner4(h, tt, r0, r1, r2, r3);
+    __m256d g = _mm256_mul_pd(_mm256_loadu_pd(MU), h);
     __m256d x = _mm256_loadu_pd(X), y = _mm256_loadu_pd(Y), z = _mm256_loadu_pd(Z);
-    __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
-    __m256d u = _mm256_sub_pd(d2, one), s = _mm256_mul_pd(u, iw);
-    __m256d fl = _mm256_min_pd(_mm256_floor_pd(s), top);
-    *tt = _mm256_fmsub_pd(two, _mm256_sub_pd(s, fl), one);
-    __m128i ki = _mm256_cvttpd_epi32(fl);
-    r[0] = t->coT[_mm_extract_epi32(ki, 0)];
-    r[1] = t->coT[_mm_extract_epi32(ki, 1)];
-    r[2] = t->coT[_mm_extract_epi32(ki, 2)];
-    r[3] = t->coT[_mm_extract_epi32(ki, 3)];
-    return u;
+    _mm256_storeu_pd(X, _mm256_mul_pd(g, x));
+    _mm256_storeu_pd(Y, _mm256_mul_pd(g, y));
+    _mm256_storeu_pd(Z, _mm256_mul_pd(g, z));
+    if (__builtin_expect(slow, 0)) {
+        double ox[4], oy[4], oz[4];
+        _mm256_storeu_pd(ox, x);
+        _mm256_storeu_pd(oy, y);
+        _mm256_storeu_pd(oz, z);
+        for (int l = 0; l < 4; l++)
+            if (slow >> l & 1) law_slow(ox[l], oy[l], oz[l], t->k, t->lfloor, t->rep, X + l, Y + l, Z + l, C);
+    }
 }
 
-ST_AVX2 static inline void adh_finish4(double *X, double *Y, double *Z, __m256d u, __m256d h) {
-    __m256d g = _mm256_mul_pd(_mm256_mul_pd(u, u), h);
-    _mm256_storeu_pd(X, _mm256_mul_pd(g, _mm256_loadu_pd(X)));
-    _mm256_storeu_pd(Y, _mm256_mul_pd(g, _mm256_loadu_pd(Y)));
-    _mm256_storeu_pd(Z, _mm256_mul_pd(g, _mm256_loadu_pd(Z)));
-}
-
-/* The same with AVX2 (no two-table permute there, and gathers are slow): the
- * four lanes' pieces read as rows of the transposed table coT, four
- * coefficients at a time, transposed 4 x 4 into registers (horner4); the
- * rows are zero above deg, and fma(0, t, c) = c, so Horner from coefficient
- * 4G + 3 down gives the bits of st_adh_eval. ST_ADH_GROUPS groups of four
- * pairs at a time, their Horner chains (4 G + 4 dependent fmas each; 4 G + 1
- * from c_deg when deg = 4 G + 1, horner_top2) interleaved: one chain's
- * latency bounds a lone group (3 groups: 0.89 of 1 group's kernel time on
- * base10, Zen 3; 2: 0.92; 4: 0.90). The tail by st_adh_eval. */
-#define ST_ADH_GROUPS 3
-
-/* The top two coefficients 4 G, 4 G + 1 of four lanes' pieces (16-byte
- * loads), as the start of the Horner sum when deg = 4 G + 1: h = c_deg,
- * then one fma, as st_adh_eval begins. */
-ST_AVX2 static inline __m256d horner_top2(__m256d tt, const double *r0, const double *r1, const double *r2,
-                                          const double *r3) {
-    __m256d a = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(r0)), _mm_loadu_pd(r2), 1);
-    __m256d b = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(r1)), _mm_loadu_pd(r3), 1);
-    return _mm256_fmadd_pd(_mm256_unpackhi_pd(a, b), tt, _mm256_unpacklo_pd(a, b));
-}
-
-/* The groups of the main loop; top2 (a constant): deg = 4 G + 1, the top
- * group by horner_top2 (three fmas fewer in each chain than from zero). */
-ST_AVX2 static inline __attribute__((always_inline)) long adh_groups(long m, double *restrict X, double *restrict Y,
-                                                                    double *restrict Z, const st_adh_table *restrict t,
-                                                                    const int top2) {
-    const int G = t->deg / 4;
+ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
+                                   const st_law_table *restrict t, lawc *C, double *restrict S, long K) {
+    const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), zero = _mm256_setzero_pd(),
+                  vlo = _mm256_set1_pd(t->vlo), iwr = _mm256_set1_pd(t->iwr), iwa = _mm256_set1_pd(t->iwa),
+                  limr = _mm256_set1_pd(t->nr - 1), lima = _mm256_set1_pd(t->na - 1), nr = _mm256_set1_pd(t->nr),
+                  d2lo = _mm256_set1_pd(t->d2lo);
+    double *restrict TT = S, *restrict MU = S + K;
+    int *restrict IX = (int *)(S + 2 * K), *restrict SL = IX + K;
+    const long m4 = m & ~3L;
+    for (long k = 0; k < m4; k += 4) {
+        __m256d x = _mm256_loadu_pd(X + k), y = _mm256_loadu_pd(Y + k), z = _mm256_loadu_pd(Z + k);
+        __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
+        __m256d v = _mm256_sub_pd(d2, one), neg = _mm256_cmp_pd(v, zero, _CMP_LT_OQ);
+        __m256d sv = _mm256_blendv_pd(_mm256_mul_pd(v, iwa), _mm256_mul_pd(_mm256_sub_pd(v, vlo), iwr), neg);
+        __m256d fl = _mm256_min_pd(_mm256_max_pd(_mm256_floor_pd(sv), zero), _mm256_blendv_pd(lima, limr, neg));
+        _mm256_storeu_pd(TT + k, _mm256_fmsub_pd(two, _mm256_sub_pd(sv, fl), one));
+        _mm256_storeu_pd(MU + k, _mm256_blendv_pd(_mm256_mul_pd(v, v), v, neg));
+        _mm_storeu_si128((__m128i *)(IX + k), _mm256_cvttpd_epi32(_mm256_blendv_pd(_mm256_add_pd(fl, nr), fl, neg)));
+        SL[k / 4] = _mm256_movemask_pd(_mm256_cmp_pd(d2, d2lo, _CMP_LT_OQ));
+    }
     long k = 0;
-    for (; k + 4 * ST_ADH_GROUPS <= m; k += 4 * ST_ADH_GROUPS) {
-        const double *r[ST_ADH_GROUPS][4];
-        __m256d tt[ST_ADH_GROUPS], u[ST_ADH_GROUPS], h[ST_ADH_GROUPS];
-#pragma GCC unroll 8
-        for (int q = 0; q < ST_ADH_GROUPS; q++) {
-            u[q] = adh_setup4(X + k + 4 * q, Y + k + 4 * q, Z + k + 4 * q, t, &tt[q], r[q]);
-            h[q] = top2 ? horner_top2(tt[q], r[q][0] + 4 * G, r[q][1] + 4 * G, r[q][2] + 4 * G, r[q][3] + 4 * G)
-                        : _mm256_setzero_pd();
-        }
-        for (int g = top2 ? G - 1 : G; g >= 0; g--)
-#pragma GCC unroll 8
-            for (int q = 0; q < ST_ADH_GROUPS; q++)
-                h[q] = horner4(h[q], tt[q], r[q][0] + 4 * g, r[q][1] + 4 * g, r[q][2] + 4 * g, r[q][3] + 4 * g);
-#pragma GCC unroll 8
-        for (int q = 0; q < ST_ADH_GROUPS; q++) adh_finish4(X + k + 4 * q, Y + k + 4 * q, Z + k + 4 * q, u[q], h[q]);
+    for (; k + 8 <= m4; k += 8) {
+        law_row4(X + k, Y + k, Z + k, TT + k, MU + k, IX + k, SL[k / 4], t, C);
+        law_row4(X + k + 4, Y + k + 4, Z + k + 4, TT + k + 4, MU + k + 4, IX + k + 4, SL[k / 4 + 1], t, C);
     }
-    return k;
-}
-
-ST_AVX2 static void law_adh_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
-                                       const st_adh_table *restrict t) {
-    const int G = t->deg / 4;
-    long k = t->deg == 4 * G + 1 ? adh_groups(m, X, Y, Z, t, 1) : adh_groups(m, X, Y, Z, t, 0);
-    for (; k + 4 <= m; k += 4) {
-        const double *r[4];
-        __m256d ta;
-        __m256d ua = adh_setup4(X + k, Y + k, Z + k, t, &ta, r), ha = _mm256_setzero_pd();
-        for (int g = G; g >= 0; g--) ha = horner4(ha, ta, r[0] + 4 * g, r[1] + 4 * g, r[2] + 4 * g, r[3] + 4 * g);
-        adh_finish4(X + k, Y + k, Z + k, ua, ha);
-    }
-    for (; k < m; k++) {
-        double g = st_adh_eval(t, X[k] * X[k] + Y[k] * Y[k] + Z[k] * Z[k]);
-        X[k] = g * X[k];
-        Y[k] = g * Y[k];
-        Z[k] = g * Z[k];
-    }
+    if (k < m4) law_row4(X + k, Y + k, Z + k, TT + k, MU + k, IX + k, SL[k / 4], t, C);
+    for (k = m4; k < m; k++) law_pair(X + k, Y + k, Z + k, t, C);
 }
 #endif
 
-/* The table law's path: 2 AVX-512, 1 AVX2, 0 the portable clones; -1 = not
- * yet picked. */
+/* The table law's path: 1 AVX2 (also where the CPU has AVX-512), 0 the
+ * portable clones; -1 = not yet picked. */
 static int law_vec = -1;
 
-int st_kernel_adh_path(const st_adh_table *t, long m, double *X, double *Y, double *Z, int path) {
+int st_kernel_law_path(const st_law_table *t, long m, double *X, double *Y, double *Z, int path) {
+    lawc C = {0, 0, 0};
     if (t->deg < 0) return -1;
-    if (path == 0) law_adh_table(m, X, Y, Z, t);
+    if (path == 0) law_table(m, X, Y, Z, t, &C);
 #if ST_HAVE_AVX2
-    else if (path == 1 && st_avx2_usable())
-        law_adh_table_avx2(m, X, Y, Z, t);
-#endif
-#if ST_HAVE_AVX512
-    else if (path == 2 && st_avx512_usable())
-        law_adh_table_avx512(m, X, Y, Z, t);
+    else if (path == 1 && st_avx2_usable()) {
+        long K = (m + 7) & ~3L;
+        double *S = aligned_alloc(32, sizeof(double) * 3 * (size_t)K);
+        if (!S) return -1;
+        law_table_avx2(m, X, Y, Z, t, &C, S, K);
+        free(S);
+    }
 #endif
     else
         return -1;
     return 0;
 }
 
-static void law_adh(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P) {
+/* B: S, 3 x K doubles of scratch (K >= m). */
+static void law(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P, lawc *C,
+                double *S, long K) {
     if (!P->tab) {
-        law_adh_formula(m, X, Y, Z, P);
+        law_formula(m, X, Y, Z, P, C);
         return;
     }
-    if (law_vec < 0) law_vec = st_vec_level(); /* the same value every time: a benign race */
-#if ST_HAVE_AVX512
-    if (law_vec == 2) {
-        law_adh_table_avx512(m, X, Y, Z, P->tab);
-        return;
-    }
-#endif
+    if (law_vec < 0) law_vec = st_vec_level() > 0; /* the same value every time: a benign race */
 #if ST_HAVE_AVX2
     if (law_vec == 1) {
-        law_adh_table_avx2(m, X, Y, Z, P->tab);
+        law_table_avx2(m, X, Y, Z, P->tab, C, S, K);
         return;
     }
 #endif
-    law_adh_table(m, X, Y, Z, P->tab);
+    law_table(m, X, Y, Z, P->tab, C);
 }
 
-/* A, scalar: rows i0 .. i1 - 1. Appends to both lists at every candidate and
- * advances each by its flag (branch-free), so each list may be written one
- * lane beyond its end. G, K: the vector version's scratch (unused here). */
+/* A, scalar: rows i0 .. i1 - 1. Appends to the list at every candidate and
+ * advances it by its flag (branch-free), so the list may be written one
+ * lane beyond its end. G, K: the vector versions' scratch (unused here). */
 static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict stop,
                         const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
-                        plist *R, plist *A, double *restrict G, long K) {
-    const double w = P->w, d = P->d, iw = 1.0 / w, id = 1.0 / d, rc2 = P->rc2;
-    long nr = 0, na = 0;
-    R->rb[0] = A->rb[0] = 0;
+                        plist *L, double *restrict G, long K) {
+    const double w = P->w, d = P->d, iw = 1.0 / w, id = 1.0 / d, cut2 = P->cut2;
+    long na = 0;
+    L->rb[0] = 0;
     for (int i = i0; i < i1; i++) {
         const double xi = pos[3 * i], yi = pos[3 * i + 1], zi = pos[3 * i + 2];
         const int sj = sib[i] > i ? sib[i] : -1;
@@ -611,14 +556,11 @@ static void pack_scalar(const double *restrict pos, const int *restrict start, c
             dx = st_min_image(dx, w, iw);
             dy = st_min_image(dy, d, id);
             double d2 = dx * dx + dy * dy + dz * dz;
-            int ok = j != sj, r = ok & (d2 < 1.0), a = ok & (d2 >= 1.0) & (d2 < rc2);
-            R->x[nr] = dx, R->y[nr] = dy, R->z[nr] = dz, R->j[nr] = j;
-            nr += r;
-            A->x[na] = dx, A->y[na] = dy, A->z[na] = dz, A->j[na] = j;
+            int a = (j != sj) & (d2 < cut2);
+            L->x[na] = dx, L->y[na] = dy, L->z[na] = dz, L->j[na] = j;
             na += a;
         }
-        R->rb[i - i0 + 1] = (int)nr;
-        A->rb[i - i0 + 1] = (int)na;
+        L->rb[i - i0 + 1] = (int)na;
     }
 }
 
@@ -647,13 +589,13 @@ static inline void copy_rj(const double *restrict pos, const int *restrict idx, 
 /* A with AVX-512: r_j first copied (scalar loads: faster than gathers here)
  * into G (3 columns of the block's candidates, list order), then 8
  * candidates of a row at a time (the tail masked); the same operations as
- * pack_scalar lane by lane, so the same lists. Writes up to 8 lanes beyond
- * each list's end. */
+ * pack_scalar lane by lane, so the same list. Writes up to 8 lanes beyond
+ * the list's end. */
 AVX512 static void pack_avx512(const double *restrict pos, const int *restrict start, const int *restrict stop,
                                const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
-                               plist *R, plist *A, double *restrict G, long K) {
+                               plist *L, double *restrict G, long K) {
     const st_box8 box = st_box8_set(P->w, P->d);
-    const __m512d rc2 = _mm512_set1_pd(P->rc2), one = _mm512_set1_pd(1.0);
+    const __m512d cut2 = _mm512_set1_pd(P->cut2);
     double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
     /* The rows in order with little free room between them (a build lays a
      * block's rows back to back; the free room holds cells): copied as one
@@ -674,8 +616,8 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
             copy_rj(pos, nbr + start[i], stop[i] - start[i], GX + g, GY + g, GZ + g);
             g += stop[i] - start[i];
         }
-    long nr = 0, na = 0;
-    R->rb[0] = A->rb[0] = 0;
+    long na = 0;
+    L->rb[0] = 0;
     g = 0;
     for (int i = i0; i < i1; i++) {
         if (flat) g = start[i] - base;
@@ -688,17 +630,12 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
             __mmask8 live = st_live8(e - k);
             __m256i j = _mm256_maskz_loadu_epi32(live, row + k);
             __m512d dx, dy, dz, d2 = st_sep8(live, GX + g + k, GY + g + k, GZ + g + k, xi, yi, zi, &box, &dx, &dy, &dz);
-            __mmask8 ok = live & ~_mm256_cmpeq_epi32_mask(j, sj);
-            __mmask8 mr = ok & _mm512_cmp_pd_mask(d2, one, _CMP_LT_OQ);
-            __mmask8 ma = ok & _mm512_cmp_pd_mask(d2, one, _CMP_GE_OQ) & _mm512_cmp_pd_mask(d2, rc2, _CMP_LT_OQ);
-            put8(R, nr, mr, dx, dy, dz, j);
-            put8(A, na, ma, dx, dy, dz, j);
-            nr += __builtin_popcount(mr);
+            __mmask8 ma = live & ~_mm256_cmpeq_epi32_mask(j, sj) & _mm512_cmp_pd_mask(d2, cut2, _CMP_LT_OQ);
+            put8(L, na, ma, dx, dy, dz, j);
             na += __builtin_popcount(ma);
         }
         g += e;
-        R->rb[i - i0 + 1] = (int)nr;
-        A->rb[i - i0 + 1] = (int)na;
+        L->rb[i - i0 + 1] = (int)na;
     }
 }
 #endif
@@ -721,20 +658,16 @@ ST_AVX2 static inline void put4(plist *L, long q, int mk, __m256d x, __m256d y, 
 }
 
 /* Four candidates of row i: r_j (rx, ry, rz) and j, the lanes not in
- * `live` ignored; appended to R and A as pack_scalar does. */
+ * `live` ignored; appended to L as pack_scalar does. */
 ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, __m128i j, __m256d xi, __m256d yi,
-                                 __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d one,
-                                 __m256d rc2, plist *R, plist *A, long *nr, long *na) {
+                                 __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d cut2,
+                                 plist *L, long *na) {
     __m256d dx = st_min_image4(_mm256_sub_pd(rx, xi), w, iw), dy = st_min_image4(_mm256_sub_pd(ry, yi), d, id),
             dz = _mm256_sub_pd(rz, zi);
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
     int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
-    int mr = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, one, _CMP_LT_OQ));
-    int ma = ok & _mm256_movemask_pd(
-                      _mm256_and_pd(_mm256_cmp_pd(d2, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, rc2, _CMP_LT_OQ)));
-    put4(R, *nr, mr, dx, dy, dz, j);
-    put4(A, *na, ma, dx, dy, dz, j);
-    *nr += __builtin_popcount(mr);
+    int ma = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, cut2, _CMP_LT_OQ));
+    put4(L, *na, ma, dx, dy, dz, j);
     *na += __builtin_popcount(ma);
 }
 
@@ -742,17 +675,16 @@ ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, _
  * pos (st_load_rj4); the tail as the row's last four with the lanes already
  * packed masked off (a row of fewer than four: the dead lanes read cell i;
  * 0.98-0.99 of the kernel's time on the fill, against a tail of its own
- * everywhere); the same operations
- * as pack_scalar lane by lane, so the same lists. Writes up to 4 lanes
- * beyond each list's end. G, K: the AVX-512 version's scratch (unused
- * here). */
+ * everywhere); the same operations as pack_scalar lane by lane, so the same
+ * list. Writes up to 4 lanes beyond the list's end. G, K: the AVX-512
+ * version's scratch (unused here). */
 ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
-                              plist *R, plist *A, double *restrict G, long K) {
+                              plist *L, double *restrict G, long K) {
     const __m256d w = _mm256_set1_pd(P->w), d = _mm256_set1_pd(P->d), iw = _mm256_set1_pd(1.0 / P->w),
-                  id = _mm256_set1_pd(1.0 / P->d), rc2 = _mm256_set1_pd(P->rc2), one = _mm256_set1_pd(1.0);
-    long nr = 0, na = 0;
-    R->rb[0] = A->rb[0] = 0;
+                  id = _mm256_set1_pd(1.0 / P->d), cut2 = _mm256_set1_pd(P->cut2);
+    long na = 0;
+    L->rb[0] = 0;
     for (int i = i0; i < i1; i++) {
         const __m256d xi = _mm256_set1_pd(pos[3 * i]), yi = _mm256_set1_pd(pos[3 * i + 1]),
                       zi = _mm256_set1_pd(pos[3 * i + 2]);
@@ -764,29 +696,28 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
         for (; k + 4 <= e; k += 4) {
             __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
             st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
-            pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, one, rc2, R, A, &nr, &na);
+            pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, L, &na);
         }
         if (k < e && e >= 4) { /* the row's last four, those already packed masked off */
             const int left = (int)(e - k);
             k = e - 4;
             st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
             pack4((0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
-                  iw, d, id, one, rc2, R, A, &nr, &na);
+                  iw, d, id, cut2, L, &na);
         } else if (k < e) { /* a row of fewer than four */
             const int left = (int)(e - k);
             int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
             st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
-            pack4((1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, one,
-                  rc2, R, A, &nr, &na);
+            pack4((1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, cut2,
+                  L, &na);
         }
-        R->rb[i - i0 + 1] = (int)nr;
-        A->rb[i - i0 + 1] = (int)na;
+        L->rb[i - i0 + 1] = (int)na;
     }
 }
 #endif
 
 typedef void (*pack_fn)(const double *, const int *, const int *, const int *, const int *, int, int, const lawp *,
-                        plist *, plist *, double *, long);
+                        plist *, double *, long);
 
 static pack_fn pack_pick(void) {
 #if ST_HAVE_AVX512
@@ -802,11 +733,11 @@ static pack_fn pack;
 
 void st_kernel_use_scalar(int on) {
     pack = on ? pack_scalar : pack_pick();
-    law_vec = on ? 0 : st_vec_level();
+    law_vec = on ? 0 : st_vec_level() > 0;
     st_nlist_use_scalar(on);
 }
 
-/* C: one packed list of a block, into f (cell c at f + 3 (c - off): the
+/* C: the packed list of a block, into f (cell c at f + 3 (c - off): the
  * threaded kernel's partials start at their chunk's first row). */
 static void scatter_packed(const plist *L, int i0, int rows, double *restrict f, int off) {
     const double *restrict X = L->x, *restrict Y = L->y, *restrict Z = L->z;
@@ -835,31 +766,22 @@ static plist plist_at(double *buf, long K, int *rb) {
     return L;
 }
 
-/* The serial kernel's blocks over rows r0 .. r1 - 1, into f; adds to the
- * pair, clamp and d = 0 counts. */
-static void rows_serial(st_sim *s, const double *restrict pos, double *restrict f, const lawp *P, int r0, int r1,
-                        long *npairs, long *clamps, long *zero) {
+/* The kernel's blocks over rows r0 .. r1 - 1, into f (cell c at f + 3 (c -
+ * off)), with the scratch W (ST_NL_KCOLS x K doubles); adds to the counts.
+ * The serial kernel and every chunk of the threaded one. */
+static void rows_blocks(const st_sim *s, const double *restrict pos, double *restrict f, int off, const lawp *P,
+                        int r0, int r1, double *W, long K, lawc *C) {
     if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
-    st_nlist *nl = &s->nl;
-    const long K = nl->kcap;
-    int rbr[ST_SER_BLOCK + 1], rba[ST_SER_BLOCK + 1];
-    plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
-    const int *restrict start = nl->start, *restrict nbr = nl->nbr;
-    const int *restrict sib = s->sib;
+    const st_nlist *nl = &s->nl;
+    int rb[ST_SER_BLOCK + 1];
+    plist L = plist_at(W, K, rb);
     for (int i0 = r0; i0 < r1; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < r1 ? i0 + ST_SER_BLOCK : r1;
-        pack(pos, start, nl->stop, nbr, sib, i0, i1, P, &R, &A, nl->kbuf + 8 * K, K);
-        long nr = rbr[i1 - i0], na = rba[i1 - i0];
-        *npairs += nr + na;
-        if (P->rep) {
-            *clamps += law_rep(nr, R.x, R.y, R.z, P, zero);
-            scatter_packed(&R, i0, i1 - i0, f, 0);
-        } else
-            for (long q = 0; q < nr; q++) *zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
-        if (P->adh) {
-            law_adh(na, A.x, A.y, A.z, P);
-            scatter_packed(&A, i0, i1 - i0, f, 0);
-        }
+        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, P, &L, W + 4 * K, K);
+        long m = rb[i1 - i0];
+        C->npairs += m;
+        law(m, L.x, L.y, L.z, P, C, W + 4 * K, K);
+        scatter_packed(&L, i0, i1 - i0, f, off);
     }
 }
 
@@ -871,16 +793,21 @@ ST_CLONES static int any_pair_from(const int *restrict sib, int i0, int m) {
     return any;
 }
 
+static lawp lawp_of(const pctx *c, double cut2) {
+    lawp P = {c->w, c->d, cut2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
+    return P;
+}
+
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     const int n = s->n;
-    lawp P = {c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
-    long npairs = 0, clamps = 0, zero = 0;
-    rows_serial(s, pos, f, &P, 0, n, &npairs, &clamps, &zero);
+    lawp P = lawp_of(c, c->adh ? c->rc2 : 1.0);
+    lawc C = {0, 0, 0};
+    rows_blocks(s, pos, f, 0, &P, 0, n, s->nl.kbuf, s->nl.kcap, &C);
     /* Dividing pairs, with their rest length, after everything else; pair()
      * counts them. */
-    c->npairs = npairs;
-    c->clamps = clamps;
-    c->zero = zero;
+    c->npairs = C.npairs;
+    c->clamps = C.clamps;
+    c->zero = C.zero;
     const int ch = st_scan_chunk(s);
     for (int c0 = 0; c0 < n; c0 += ch) {
         int c1 = n - c0 < ch ? n : c0 + ch;
@@ -896,10 +823,10 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
 long st_pairs_rows(st_sim *s, const double *pos, double *f, int r0, int r1) {
     pctx c;
     ctx_init(s, &c);
-    lawp P = {c.w, c.d, c.rc2, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper, c.tab};
-    long npairs = 0, clamps = 0, zero = 0;
-    rows_serial(s, pos, f, &P, r0, r1, &npairs, &clamps, &zero);
-    return npairs;
+    lawp P = lawp_of(&c, c.adh ? c.rc2 : 1.0);
+    lawc C = {0, 0, 0};
+    rows_blocks(s, pos, f, 0, &P, r0, r1, s->nl.kbuf, s->nl.kcap, &C);
+    return C.npairs;
 }
 
 /* The pairs closer than 1 CD, for the implicit integrators' Jacobians
@@ -913,15 +840,15 @@ long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
     if (!pack) pack = pack_pick();
     st_nlist *nl = &s->nl;
     const long K = nl->kcap;
-    int rbr[ST_SER_BLOCK + 1], rba[ST_SER_BLOCK + 1];
-    plist R = plist_at(nl->kbuf, K, rbr), A = plist_at(nl->kbuf + 4 * K, K, rba);
+    int rb[ST_SER_BLOCK + 1];
+    plist R = plist_at(nl->kbuf, K, rb);
     pctx c;
     ctx_init(s, &c);
-    lawp P = {c.w, c.d, 1.0, c.k, c.lfloor, c.alpha, c.gamma, c.c, c.ec, c.rep, c.adh, c.paper, NULL};
+    lawp P = lawp_of(&c, 1.0);
     long count = 0;
     for (int i0 = 0; i0 < s->n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < s->n ? i0 + ST_SER_BLOCK : s->n;
-        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, &P, &R, &A, nl->kbuf + 8 * K, K); /* rc2 = 1: A stays empty */
+        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, &P, &R, nl->kbuf + 4 * K, K); /* cut2 = 1 */
         for (int i = i0; i < i1; i++) {
             for (long q = R.rb[i - i0]; q < R.rb[i - i0 + 1]; q++) {
                 double dx[3] = {R.x[q], R.y[q], R.z[q]};
@@ -975,32 +902,15 @@ static void par_pass1(void *ctx, int ch, int self) {
     const st_nlist *nl = &s->nl;
     const long K = nl->kcap;
     double *restrict W = nl->wbuf + (size_t)self * ST_NL_KCOLS * K; /* this thread's kernel scratch */
-    const int *restrict start = nl->start, *restrict nbr = nl->nbr, *restrict sib = s->sib;
+    const int *restrict sib = s->sib;
     const double *restrict pos = J->pos;
     const int r0 = ch * J->rows, r1 = r0 + J->rows < J->n ? r0 + J->rows : J->n;
     double *restrict P = nl->fe + 3 * nl->poff[ch]; /* P[3 (j - r0) ..]: cell j */
     memset(P, 0, sizeof(double) * 3 * (size_t)(nl->poff[ch + 1] - nl->poff[ch]));
     int nsib = 0;
     lawc C = {0, 0, 0};
-    if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
-    int rbr[ST_SER_BLOCK + 1], rba[ST_SER_BLOCK + 1];
-    plist R = plist_at(W, K, rbr), A = plist_at(W + 4 * K, K, rba);
     for (int i = r0; i < r1; i++) nsib += sib[i] > i; /* added by pair() afterwards */
-    for (int i0 = r0; i0 < r1; i0 += ST_SER_BLOCK) { /* the serial kernel's blocks, into the partials */
-        int i1 = i0 + ST_SER_BLOCK < r1 ? i0 + ST_SER_BLOCK : r1;
-        pack(pos, start, nl->stop, nbr, sib, i0, i1, &J->P, &R, &A, W + 8 * K, K);
-        long nr = rbr[i1 - i0], na = rba[i1 - i0];
-        C.npairs += nr + na;
-        if (J->P.rep) {
-            C.clamps += law_rep(nr, R.x, R.y, R.z, &J->P, &C.zero);
-            scatter_packed(&R, i0, i1 - i0, P, r0);
-        } else
-            for (long q = 0; q < nr; q++) C.zero += R.x[q] * R.x[q] + R.y[q] * R.y[q] + R.z[q] * R.z[q] == 0;
-        if (J->P.adh) {
-            law_adh(na, A.x, A.y, A.z, &J->P);
-            scatter_packed(&A, i0, i1 - i0, P, r0);
-        }
-    }
+    rows_blocks(s, pos, P, r0, &J->P, r0, r1, W, K, &C); /* the serial kernel's blocks, into the partials */
     J->C[ch] = C;
     J->nsib[ch] = nsib;
 }
@@ -1072,7 +982,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     job.s = s;
     job.pos = pos;
     job.f = f;
-    job.P = (lawp){c->w, c->d, c->rc2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
+    job.P = lawp_of(c, c->adh ? c->rc2 : 1.0);
     job.n = n;
     st_pool_run(s, threads, job.nch, par_pass1, &job);
     st_pool_run(s, threads, job.nch, par_pass2, &job);

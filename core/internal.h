@@ -128,8 +128,8 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 /* ===== Verlet neighbour list (neighbours.c; used by forces.c) ============== */
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
-#define ST_NL_KCOLS 11     /* doubles per candidate slot in the kernel scratch (forces.c: two packed lists of
-                              r_j - r_i and j, 4 columns each; r_j, 3 columns); one per thread when threaded */
+#define ST_NL_KCOLS 7      /* doubles per candidate slot in the kernel scratch (forces.c: the packed list of
+                              r_j - r_i and j, 4 columns; r_j, 3 columns); one per thread when threaded */
 #define ST_SER_BLOCK 16    /* rows per block of the serial force kernel */
 #ifndef ST_NL_SKIN
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */
@@ -248,44 +248,52 @@ typedef struct st_checkpoint {
     gsl_rng *rng;
 } st_checkpoint;
 
-/* ===== The kernel's adhesion law as a table (adhesion_table.c) =========== */
+/* ===== The kernel's pair law as a table (law_table.c) =================== */
 
-#define ST_ADH_PIECES 16     /* equal pieces of u = d^2 - 1 in [0, rc^2 - 1) */
-#define ST_ADH_MAXDEG 16
+#define ST_LAW_DEG 7         /* degree of every piece: rows of 8 coefficients */
+#define ST_LAW_DLO 0.7       /* closer pairs take the formula (forces.c) */
+#define ST_LAW_MAXNR 256     /* pieces of the repulsion, v = d^2 - 1 in [DLO^2 - 1, 0) */
+#define ST_LAW_MAXNA 512     /* pieces of the adhesion, v in [0, rc^2 - 1) */
 
-/* g(d)/d of the adhesive pairs (rest length 1) as u^2 H(u), H a polynomial
- * of degree deg per piece (monomials in t in [-1, 1]); deg = -1: the formula
- * (no degree fits). Set from the phase's parameters by st_adh_table_set;
- * depends only on alpha, gamma, the form and rc (not snapshotted: rebuilt). */
+/* g(d)/d of the pairs of rest length 1 with ST_LAW_DLO <= d < rc: v P(v)
+ * (repulsion, d < 1) or v^2 H(v) (adhesion), v = d^2 - 1, P and H
+ * polynomials of degree ST_LAW_DEG on nr and na equal pieces (monomials in t
+ * in [-1, 1]); deg = -1: the formulas (no table fits). Set from the phase's
+ * parameters by st_law_table_set; depends only on k, the log floor, alpha,
+ * gamma, the form, the components and rc (not snapshotted: rebuilt). */
 typedef struct {
-    double alpha, gamma, rc2;
-    int paper, ready, deg;
-    double iw;               /* ST_ADH_PIECES / (rc^2 - 1) */
-    double co[ST_ADH_MAXDEG + 1][ST_ADH_PIECES]; /* co[m][k]: t^m in piece k */
-    /* the same, by piece, zeros above deg (AVX2 path; rows of 160 bytes, 32-aligned: its 32-byte loads never
-     * cross a cache line) */
-    double coT[ST_ADH_PIECES][ST_ADH_MAXDEG + 4] __attribute__((aligned(32)));
-} st_adh_table;
+    double alpha, gamma, rc2, k, lfloor;
+    int paper, rep, adh, ready, deg;
+    int nr, na;              /* pieces of each branch */
+    double vlo, d2lo;        /* ST_LAW_DLO^2 - 1, ST_LAW_DLO^2 */
+    double iwr, iwa;         /* nr / (0 - vlo), na / (rc^2 - 1) */
+    /* co[row][m]: t^m; rows 0 .. nr - 1 the repulsion's pieces, nr .. nr + na - 1 the adhesion's */
+    double co[ST_LAW_MAXNR + ST_LAW_MAXNA][ST_LAW_DEG + 1] __attribute__((aligned(64)));
+} st_law_table;
 
-void st_adh_table_set(st_adh_table *t, const st_params *p, double rc);
-/* Tests: the worst error over 10^5 points (absolute over max |g/d|; *rel,
- * relative where |g/d| > 1e-6 max), and the law in long double. */
-double st_adh_table_error(const st_adh_table *t, double *rel);
-double st_adh_exact(const st_adh_table *t, double d2);
-/* Tests: the kernel's table law over m pairs (X, Y, Z: r_j - r_i in, the
- * force on i out) by path 0 (portable C), 1 (AVX2) or 2 (AVX-512); -1 where
- * this CPU or build lacks the path. */
-int st_kernel_adh_path(const st_adh_table *t, long m, double *X, double *Y, double *Z, int path);
+void st_law_table_set(st_law_table *t, const st_params *p, double rc);
+/* Tests: the worst error of branch 0 (repulsion) or 1 (adhesion) over 10^5
+ * points (absolute over the branch's max |g/d|; *rel, relative where |g/d| >
+ * 1e-6 of it), and the law in long double. */
+double st_law_table_error(const st_law_table *t, int branch, double *rel);
+double st_law_exact(const st_law_table *t, double d2);
+/* Tests: the kernel's law over m pairs of rest length 1 (X, Y, Z: r_j - r_i
+ * in, the force on i out; d < ST_LAW_DLO by the formula) by path 0 (portable
+ * C) or 1 (AVX2); -1 where this CPU or build lacks the path. */
+int st_kernel_law_path(const st_law_table *t, long m, double *X, double *Y, double *Z, int path);
 
-/* g(d)/d at 1 <= d^2 < rc^2 with the table (deg >= 0), with the operations
- * of the kernel's vector version (forces.c), so the same bits. */
-static inline double st_adh_eval(const st_adh_table *t, double d2) {
-    double u = d2 - 1.0, s = u * t->iw, fl = floor(s);
-    fl = fl < ST_ADH_PIECES - 1 ? fl : ST_ADH_PIECES - 1;
-    const double *c = &t->co[0][0] + (int)fl;
-    double x = fma(2.0, s - fl, -1.0), h = c[t->deg * ST_ADH_PIECES];
-    for (int m = t->deg - 1; m >= 0; m--) h = fma(h, x, c[m * ST_ADH_PIECES]);
-    return (u * u) * h;
+/* g(d)/d at ST_LAW_DLO^2 <= d^2 < rc^2 with the table (deg >= 0), with the
+ * operations of the kernel's vector version (forces.c), so the same bits. */
+static inline double st_law_eval(const st_law_table *t, double d2) {
+    double v = d2 - 1.0;
+    int neg = v < 0;
+    double s = neg ? (v - t->vlo) * t->iwr : v * t->iwa, fl = floor(s), lim = neg ? t->nr - 1 : t->na - 1;
+    fl = fl > 0.0 ? fl : 0.0;
+    fl = fl < lim ? fl : lim;
+    const double *c = t->co[(int)fl + (neg ? 0 : t->nr)];
+    double x = fma(2.0, s - fl, -1.0), h = 0.0;
+    for (int m = ST_LAW_DEG; m >= 0; m--) h = fma(h, x, c[m]);
+    return (neg ? v : v * v) * h;
 }
 
 /* ===== The simulation ==================================================== */
@@ -333,8 +341,8 @@ struct st_sim {
      * not depend on when it was built; see neighbours.c). Not snapshotted. */
     st_nlist nl;
 
-    /* The kernel's adhesion law for the current phase (adhesion_table.c). */
-    st_adh_table adh;
+    /* The kernel's pair law for the current phase (law_table.c). */
+    st_law_table law;
 
     /* Random numbers. */
     gsl_rng *rng;
@@ -390,7 +398,7 @@ void st_cells_remove(st_sim *s, int i);
 double st_cycle_length(const st_params *p, double g1);
 
 /* neighbours.c */
-/* Tests: the scalar packing, list scan, validity pass and adhesion table
+/* Tests: the scalar packing, list scan, validity pass and pair-law table
  * instead of the AVX-512 or AVX2 ones (on = 1), or the best for this CPU
  * (on = 0; what STRATUM_NO_AVX512 and STRATUM_NO_AVX2 unset give). All give
  * the same bits. Not thread-safe: call before stepping. */
@@ -497,7 +505,7 @@ st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */
 st_status st_sim_step_one(st_sim *s, st_error *err);
 void st_sim_wrap(st_sim *s, double *pos);
-/* A zeroed st_sim, aligned as its type asks (the adhesion table's rows: 32 bytes); free() frees it. */
+/* A zeroed st_sim, aligned as its type asks (the pair-law table's rows: 64 bytes); free() frees it. */
 st_sim *st_sim_calloc(void);
 
 /* stats.c */

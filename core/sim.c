@@ -35,11 +35,11 @@ static void set_phase(st_sim *s, int k) {
 }
 
 /* What follows from the current phase's parameters: the pair cut-off and the
- * kernel's adhesion table (refitted only if its parameters changed). Every
+ * kernel's pair-law table (refitted only if its parameters changed). Every
  * change of s->P goes through here (set_phase, the snapshot restore). */
 void st_sim_derive(st_sim *s) {
     s->rc = s->P->has_adhesion ? 2.0 : 1.0;
-    st_adh_table_set(&s->adh, s->P, s->rc);
+    st_law_table_set(&s->law, s->P, s->rc);
 }
 
 /* The per-step passes' common cases, each one vectorised pass (ST_CLONES:

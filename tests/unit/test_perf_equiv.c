@@ -93,7 +93,7 @@ static double urand(unsigned long long *st) {
 
 /* A dense random packing: n cells in a w x w x h box (periodic x, y), a few
  * dividing pairs, a near-coincident pair and an exactly coincident one. */
-/* The adhesion law of dense_packing's scenes (check_adh_table varies it). */
+/* The adhesion law of dense_packing's scenes (check_law_table varies it). */
 static double dp_alpha = 0.02, dp_gamma = 7.0;
 static const char *dp_form = "reference";
 
@@ -563,12 +563,13 @@ static void check_min_image(void) {
           "min image: two periods out, the nearest image (%g, %g)", st_min_image(16.0, w, iw), st_min_image(-23.0, w, iw));
 }
 
-/* The kernel's adhesion law is a fitted table (core/adhesion_table.c): within
- * 1e-15 of max |g/d| and 1e-14 relative of the law in long double, tighter
- * than the formula in double (which loses digits to cancellation near d = 1),
- * for the shapes a scene may take; a law no degree fits keeps the formula;
- * either way the kernel agrees with the brute-force reference. */
-static void check_adh_table(void) {
+/* The kernel's pair law is a fitted table (core/law_table.c), one for both
+ * branches: within 1e-15 of each branch's max |g/d| and 1e-14 relative of
+ * the law in long double, tighter than the formulas in double (which lose
+ * digits near d = 1), for the shapes a scene may take; a law the table
+ * cannot fit keeps the formulas; either way the kernel agrees with the
+ * brute-force reference. */
+static void check_law_table(void) {
     const double gammas[] = {0.5, 2.0, 7.0, 15.0};
     const char *forms[] = {"reference", "paper"};
     for (int f = 0; f < 2; f++)
@@ -577,45 +578,59 @@ static void check_adh_table(void) {
             dp_form = forms[f];
             st_sim *s = dense_packing(300, 6.0, 8.0, 99 + g);
             if (!s) continue;
-            const st_adh_table *t = &s->adh;
-            double rel = 0, err = st_adh_table_error(t, &rel), ferr = 0, frel = 0, gmax = 0;
-            /* The formula in double (the test's reference law), on the same grid. */
+            const st_law_table *t = &s->law;
+            const double kk = s->P->k;
+            double rel = 0, err = st_law_table_error(t, 1, &rel), ferr = 0, frel = 0, gmax = 0;
+            double rrel = 0, rerr = st_law_table_error(t, 0, &rrel), rferr = 0, rfrel = 0, rgmax = 0;
+            /* The formulas in double (the test's reference laws), on the same grids. */
             for (int pass = 0; pass < 2; pass++)
                 for (int i = 0; i < 100000; i++) {
                     double d2 = 1.0 + 3.0 * (i + 0.5) / 100000, d = sqrt(d2), sep = d - 1;
-                    double b = f ? sep : 2 * sep, ex = st_adh_exact(t, d2), fo = -dp_alpha * ref_f(b, dp_gamma) / d;
-                    if (pass == 0) gmax = fmax(gmax, fabs(ex));
-                    else {
+                    double b = f ? sep : 2 * sep, ex = st_law_exact(t, d2), fo = -dp_alpha * ref_f(b, dp_gamma) / d;
+                    double r2 = t->d2lo + (1.0 - t->d2lo) * (i + 0.5) / 100000, rd = sqrt(r2);
+                    double rex = st_law_exact(t, r2), rfo = kk * log(1.0 + (rd - 1.0)) / rd;
+                    if (pass == 0) {
+                        gmax = fmax(gmax, fabs(ex));
+                        rgmax = fmax(rgmax, fabs(rex));
+                    } else {
                         ferr = fmax(ferr, fabs(fo - ex) / gmax);
                         if (fabs(ex) > 1e-6 * gmax) frel = fmax(frel, fabs(fo - ex) / fabs(ex));
+                        rferr = fmax(rferr, fabs(rfo - rex) / rgmax);
+                        if (fabs(rex) > 1e-6 * rgmax) rfrel = fmax(rfrel, fabs(rfo - rex) / fabs(rex));
                     }
                 }
-            CHECK(t->deg >= 6 && t->deg <= ST_ADH_MAXDEG && err <= 1e-15 && rel <= 1e-14 && err < ferr && rel < frel,
-                  "adhesion table, gamma %g, %s form: degree %d, error %.2e of max |g/d|, %.2e relative (the formula "
-                  "in double: %.2e, %.2e)",
-                  dp_gamma, dp_form, t->deg, err, rel, ferr, frel);
-            { /* every path of the table law: the same bits (4099 pairs: the vector tails too) */
+            CHECK(t->deg == ST_LAW_DEG && err <= 1e-15 && rel <= 1e-14 && err < ferr && rel < frel,
+                  "law table, adhesion, gamma %g, %s form: %d pieces, error %.2e of max |g/d|, %.2e relative (the "
+                  "formula in double: %.2e, %.2e)",
+                  dp_gamma, dp_form, t->na, err, rel, ferr, frel);
+            CHECK(t->deg == ST_LAW_DEG && rerr <= 1e-15 && rrel <= 1e-14 && rrel < rfrel,
+                  "law table, repulsion (gamma %g, %s form): %d pieces, error %.2e of max |g/d|, %.2e relative (the "
+                  "formula in double: %.2e, %.2e)",
+                  dp_gamma, dp_form, t->nr, rerr, rrel, rferr, rfrel);
+            { /* every path of the table law: the same bits (4099 pairs: the vector tails too; d from 0 to rc, the
+               * formula's lanes below ST_LAW_DLO among them) */
                 long m = 4099;
-                double *V[3][3];
-                int have[3];
+                double *V[2][3];
+                int have[2];
                 unsigned long long st = 4242 + g;
-                for (int q = 0; q < 3; q++)
+                for (int q = 0; q < 2; q++)
                     for (int c = 0; c < 3; c++) V[q][c] = malloc(sizeof(double) * (size_t)m);
                 for (long i = 0; i < m; i++) {
-                    double d = 1.0 + 0.9999999 * urand(&st), a = 6.283185307179586 * urand(&st), c = 2 * urand(&st) - 1;
+                    double d = 0.6 + 1.3999999 * urand(&st), a = 6.283185307179586 * urand(&st), c = 2 * urand(&st) - 1;
                     double r[3] = {d * sqrt(1 - c * c) * cos(a), d * sqrt(1 - c * c) * sin(a), d * c};
-                    if (i < 34) r[0] = 1.0 + i * (3.0 / 32) / 2.5, r[1] = r[2] = 0; /* near the pieces' ends */
-                    for (int q = 0; q < 3; q++)
+                    if (i < 34) r[0] = sqrt(1.0 + i * (3.0 / 32) / 2.5), r[1] = r[2] = 0; /* near the pieces' ends */
+                    if (i >= 34 && i < 50) r[0] = sqrt(t->d2lo + (i - 34) * (1.0 - t->d2lo) / 16), r[1] = r[2] = 0;
+                    if (i == 50 || i == 4097) r[0] = r[1] = r[2] = 0; /* d = 0 */
+                    for (int q = 0; q < 2; q++)
                         for (int k = 0; k < 3; k++) V[q][k][i] = r[k];
                 }
-                for (int q = 0; q < 3; q++) have[q] = st_kernel_adh_path(t, m, V[q][0], V[q][1], V[q][2], q) == 0;
-                int same = have[0];
-                for (int q = 1; q < 3; q++)
-                    if (have[q])
-                        for (int k = 0; k < 3; k++) same &= !memcmp(V[0][k], V[q][k], sizeof(double) * (size_t)m);
-                CHECK(same, "adhesion table, gamma %g, %s form: the C, AVX2 and AVX-512 laws give the same bits "
-                      "(%d of the vector paths on this CPU)", dp_gamma, dp_form, have[1] + have[2]);
-                for (int q = 0; q < 3; q++)
+                for (int q = 0; q < 2; q++) have[q] = st_kernel_law_path(t, m, V[q][0], V[q][1], V[q][2], q) == 0;
+                int same = have[0] && have[1];
+                for (int k = 0; k < 3 && same; k++) same &= !memcmp(V[0][k], V[1][k], sizeof(double) * (size_t)m);
+                CHECK(same || (have[0] && !st_avx2_usable()),
+                      "law table, gamma %g, %s form: the C and AVX2 laws give the same bits (AVX2 on this CPU: %d)",
+                      dp_gamma, dp_form, have[1]);
+                for (int q = 0; q < 2; q++)
                     for (int c = 0; c < 3; c++) free(V[q][c]);
             }
             if (g == 1 || g == 3) {
@@ -630,22 +645,25 @@ static void check_adh_table(void) {
         dp_form = "reference";
         st_sim *s = dense_packing(300, 6.0, 8.0, 11);
         if (s) {
-            int d7 = s->adh.deg;
+            int na7 = s->law.na;
+            double c7 = s->law.co[s->law.nr][0];
             st_error e = {0};
             json_t *ov = json_pack("{s:f}", "forces.adhesion.gamma", 2.0);
             st_status rc = st_sim_set(s, ov, &e);
             json_decref(ov);
-            CHECK(rc == ST_OK && s->adh.gamma == 2.0 && s->adh.deg == 10 && d7 == 13,
-                  "st_sim_set of forces.adhesion.gamma 7 -> 2 refits the table (degree %d -> %d)", d7, s->adh.deg);
+            CHECK(rc == ST_OK && s->law.gamma == 2.0 && s->law.deg == ST_LAW_DEG && s->law.co[s->law.nr][0] != c7,
+                  "st_sim_set of forces.adhesion.gamma 7 -> 2 refits the table (%d -> %d adhesion pieces)", na7,
+                  s->law.na);
             check_equivalence(s, "table law refitted by st_sim_set (gamma 2)");
             st_sim_free(s);
         }
     }
-    dp_gamma = 60.0; /* too narrow for degree 16 on 16 pieces: the formula */
+    dp_gamma = 60.0; /* too narrow for degree 7 on 512 pieces: the formulas */
     dp_form = "reference";
     st_sim *s = dense_packing(300, 6.0, 8.0, 7);
     if (s) {
-        CHECK(s->adh.deg == -1, "adhesion gamma 60: no table fits, the kernel keeps the formula (degree %d)", s->adh.deg);
+        CHECK(s->law.deg == -1, "adhesion gamma 60: no table fits, the kernel keeps the formulas (degree %d)",
+              s->law.deg);
         check_equivalence(s, "formula law, gamma 60");
         st_sim_free(s);
     }
@@ -653,7 +671,9 @@ static void check_adh_table(void) {
     dp_alpha = 0.0;
     s = dense_packing(300, 6.0, 8.0, 8);
     if (s) {
-        CHECK(s->adh.deg == 0, "adhesion alpha 0: a table of zeros (degree %d)", s->adh.deg);
+        CHECK(s->law.deg == ST_LAW_DEG && s->law.na == 1 && s->law.co[s->law.nr][0] == 0,
+              "adhesion alpha 0: the adhesion a piece of zeros (%d pieces, degree %d)", s->law.na, s->law.deg);
+        check_equivalence(s, "table law, alpha 0");
         st_sim_free(s);
     }
     dp_alpha = 0.02;
@@ -927,7 +947,7 @@ static void check_excess_paths(st_sim *s, const char *what) {
 
 int main(void) {
     check_exp_log();
-    check_adh_table();
+    check_law_table();
     check_min_image();
     check_list_margin();
     /* A hand-built dense random packing, overlaps included. */
