@@ -421,17 +421,36 @@ static void law_formula(long m, double *restrict X, double *restrict Y, double *
 }
 
 #if ST_HAVE_AVX2
-/* One step of the Horner sum of four lanes' pieces: coefficients 4 g .. 4 g
- * + 3 of rows r0 .. r3, transposed 4 x 4 into registers, from the top. */
-ST_AVX2 static inline __m256d horner4(__m256d h, __m256d tt, const double *r0, const double *r1, const double *r2,
-                                      const double *r3) {
-    __m256d a = _mm256_load_pd(r0), b = _mm256_load_pd(r1), c = _mm256_load_pd(r2), d = _mm256_load_pd(r3);
-    __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b), t2 = _mm256_unpacklo_pd(c, d),
-            t3 = _mm256_unpackhi_pd(c, d);
-    h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x31));
-    h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x31));
-    h = _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t1, t3, 0x20));
-    return _mm256_fmadd_pd(h, tt, _mm256_permute2f128_pd(t0, t2, 0x20));
+/* Four coefficients of four lanes' rows, transposed 4 x 4: c[q] holds
+ * coefficient q of every lane. */
+ST_AVX2 static inline void coef4(const double *r0, const double *r1, const double *r2, const double *r3, __m256d c[4]) {
+    __m256d a = _mm256_load_pd(r0), b = _mm256_load_pd(r1), e = _mm256_load_pd(r2), d = _mm256_load_pd(r3);
+    __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b), t2 = _mm256_unpacklo_pd(e, d),
+            t3 = _mm256_unpackhi_pd(e, d);
+    c[0] = _mm256_permute2f128_pd(t0, t2, 0x20);
+    c[1] = _mm256_permute2f128_pd(t1, t3, 0x20);
+    c[2] = _mm256_permute2f128_pd(t0, t2, 0x31);
+    c[3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+}
+
+/* The second pass's four pairs: h by st_law_eval's Estrin scheme from the
+ * four lanes' rows (64 bytes each), g = h times v or v^2, the force over
+ * r_j - r_i. */
+ST_AVX2 static inline void law_row4(double *restrict X, double *restrict Y, double *restrict Z,
+                                    const double *restrict TT, const double *restrict MU, const int *restrict IX,
+                                    const double *restrict co) {
+    const double *r0 = co + 8 * IX[0], *r1 = co + 8 * IX[1], *r2 = co + 8 * IX[2], *r3 = co + 8 * IX[3];
+    __m256d c[8], x = _mm256_loadu_pd(TT);
+    coef4(r0, r1, r2, r3, c);
+    coef4(r0 + 4, r1 + 4, r2 + 4, r3 + 4, c + 4);
+    __m256d x2 = _mm256_mul_pd(x, x), x4 = _mm256_mul_pd(x2, x2);
+    __m256d p01 = _mm256_fmadd_pd(c[1], x, c[0]), p23 = _mm256_fmadd_pd(c[3], x, c[2]),
+            p45 = _mm256_fmadd_pd(c[5], x, c[4]), p67 = _mm256_fmadd_pd(c[7], x, c[6]);
+    __m256d h = _mm256_fmadd_pd(_mm256_fmadd_pd(p67, x2, p45), x4, _mm256_fmadd_pd(p23, x2, p01));
+    __m256d g = _mm256_mul_pd(_mm256_loadu_pd(MU), h);
+    _mm256_storeu_pd(X, _mm256_mul_pd(g, _mm256_loadu_pd(X)));
+    _mm256_storeu_pd(Y, _mm256_mul_pd(g, _mm256_loadu_pd(Y)));
+    _mm256_storeu_pd(Z, _mm256_mul_pd(g, _mm256_loadu_pd(Z)));
 }
 
 /* B with AVX2, four pairs at a time: st_law_eval lane by lane (the branch
@@ -439,44 +458,26 @@ ST_AVX2 static inline __m256d horner4(__m256d h, __m256d tt, const double *r0, c
  * a time and transposed 4 x 4 into registers: AVX2 has no two-table permute,
  * and gathers are slow), so the same bits. In two passes over the block's
  * pairs: the first computes every lane's row, t and v or v^2 into the
- * scratch S (3 columns of K), the second reads the rows and sums Horner's
- * rule, two groups at a time. As one pass the row's address waits on the
- * arithmetic before it and the loop is bound by that chain's latency (0.69
- * of its time as two passes, on Zen 3, the law alone). The lanes closer
- * than ST_LAW_DLO (rare: flagged in the first pass) take law_slow in the
- * second; the tail, law_pair. */
-ST_AVX2 static inline void law_row4(double *restrict X, double *restrict Y, double *restrict Z, const double *TT,
-                                    const double *MU, const int *IX, int slow, const st_law_table *restrict t,
-                                    lawc *C) {
-    const double *c = &t->co[0][0];
-    const double *r0 = c + 8 * IX[0], *r1 = c + 8 * IX[1], *r2 = c + 8 * IX[2], *r3 = c + 8 * IX[3];
-    __m256d tt = _mm256_loadu_pd(TT);
-    __m256d h = horner4(_mm256_setzero_pd(), tt, r0 + 4, r1 + 4, r2 + 4, r3 + 4);
-    h = horner4(h, tt, r0, r1, r2, r3);
-    __m256d g = _mm256_mul_pd(_mm256_loadu_pd(MU), h);
-    __m256d x = _mm256_loadu_pd(X), y = _mm256_loadu_pd(Y), z = _mm256_loadu_pd(Z);
-    _mm256_storeu_pd(X, _mm256_mul_pd(g, x));
-    _mm256_storeu_pd(Y, _mm256_mul_pd(g, y));
-    _mm256_storeu_pd(Z, _mm256_mul_pd(g, z));
-    if (__builtin_expect(slow, 0)) {
-        double ox[4], oy[4], oz[4];
-        _mm256_storeu_pd(ox, x);
-        _mm256_storeu_pd(oy, y);
-        _mm256_storeu_pd(oz, z);
-        for (int l = 0; l < 4; l++)
-            if (slow >> l & 1) law_slow(ox[l], oy[l], oz[l], t->k, t->lfloor, t->rep, X + l, Y + l, Z + l, C);
-    }
-}
-
+ * scratch S (3 columns of K), the second reads the rows and sums the
+ * polynomial, two groups at a time. As one pass the row's address waits on
+ * the arithmetic before it and the loop is bound by that chain's latency
+ * (the two passes: 0.69 of its time on Zen 3, the law alone; Estrin's
+ * scheme instead of Horner's: 0.93 of that). The lanes closer than
+ * ST_LAW_DLO (rare) take law_slow in the first pass, kept in S's last
+ * column and written after the second; a block with more of them than fit
+ * there (an extremely dense tissue) takes the portable law. The tail:
+ * law_pair. */
 ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
                                    const st_law_table *restrict t, lawc *C, double *restrict S, long K) {
     const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), zero = _mm256_setzero_pd(),
                   vlo = _mm256_set1_pd(t->vlo), iwr = _mm256_set1_pd(t->iwr), iwa = _mm256_set1_pd(t->iwa),
                   limr = _mm256_set1_pd(t->nr - 1), lima = _mm256_set1_pd(t->na - 1), nr = _mm256_set1_pd(t->nr),
                   d2lo = _mm256_set1_pd(t->d2lo);
-    double *restrict TT = S, *restrict MU = S + K;
-    int *restrict IX = (int *)(S + 2 * K), *restrict SL = IX + K;
-    const long m4 = m & ~3L;
+    double *restrict TT = S, *restrict MU = S + K, *restrict SW = S + 2 * K + K / 2; /* SW: the slow lanes */
+    int *restrict IX = (int *)(S + 2 * K);
+    const long m4 = m & ~3L, sw_cap = (K / 2) / 4;
+    long nsw = 0;
+    lawc Cs = *C;
     for (long k = 0; k < m4; k += 4) {
         __m256d x = _mm256_loadu_pd(X + k), y = _mm256_loadu_pd(Y + k), z = _mm256_loadu_pd(Z + k);
         __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
@@ -486,14 +487,34 @@ ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict 
         _mm256_storeu_pd(TT + k, _mm256_fmsub_pd(two, _mm256_sub_pd(sv, fl), one));
         _mm256_storeu_pd(MU + k, _mm256_blendv_pd(_mm256_mul_pd(v, v), v, neg));
         _mm_storeu_si128((__m128i *)(IX + k), _mm256_cvttpd_epi32(_mm256_blendv_pd(_mm256_add_pd(fl, nr), fl, neg)));
-        SL[k / 4] = _mm256_movemask_pd(_mm256_cmp_pd(d2, d2lo, _CMP_LT_OQ));
+        int slow = _mm256_movemask_pd(_mm256_cmp_pd(d2, d2lo, _CMP_LT_OQ));
+        if (__builtin_expect(slow, 0))
+            for (int l = 0; l < 4; l++)
+                if (slow >> l & 1) {
+                    if (nsw == sw_cap) { /* no room: the whole block by the portable law */
+                        *C = Cs;
+                        law_table(m, X, Y, Z, t, C);
+                        return;
+                    }
+                    double *q = SW + 4 * nsw++;
+                    q[0] = (double)(k + l);
+                    law_slow(X[k + l], Y[k + l], Z[k + l], t->k, t->lfloor, t->rep, q + 1, q + 2, q + 3, C);
+                }
     }
+    const double *co = &t->co[0][0];
     long k = 0;
     for (; k + 8 <= m4; k += 8) {
-        law_row4(X + k, Y + k, Z + k, TT + k, MU + k, IX + k, SL[k / 4], t, C);
-        law_row4(X + k + 4, Y + k + 4, Z + k + 4, TT + k + 4, MU + k + 4, IX + k + 4, SL[k / 4 + 1], t, C);
+        law_row4(X + k, Y + k, Z + k, TT + k, MU + k, IX + k, co);
+        law_row4(X + k + 4, Y + k + 4, Z + k + 4, TT + k + 4, MU + k + 4, IX + k + 4, co);
     }
-    if (k < m4) law_row4(X + k, Y + k, Z + k, TT + k, MU + k, IX + k, SL[k / 4], t, C);
+    if (k < m4) law_row4(X + k, Y + k, Z + k, TT + k, MU + k, IX + k, co);
+    for (long q = 0; q < nsw; q++) {
+        const double *w = SW + 4 * q;
+        const long at = (long)w[0];
+        X[at] = w[1];
+        Y[at] = w[2];
+        Z[at] = w[3];
+    }
     for (k = m4; k < m; k++) law_pair(X + k, Y + k, Z + k, t, C);
 }
 #endif

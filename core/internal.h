@@ -291,8 +291,9 @@ static inline double st_law_eval(const st_law_table *t, double d2) {
     fl = fl > 0.0 ? fl : 0.0;
     fl = fl < lim ? fl : lim;
     const double *c = t->co[(int)fl + (neg ? 0 : t->nr)];
-    double x = fma(2.0, s - fl, -1.0), h = 0.0;
-    for (int m = ST_LAW_DEG; m >= 0; m--) h = fma(h, x, c[m]);
+    double x = fma(2.0, s - fl, -1.0), x2 = x * x, x4 = x2 * x2; /* Estrin's scheme */
+    double p01 = fma(c[1], x, c[0]), p23 = fma(c[3], x, c[2]), p45 = fma(c[5], x, c[4]), p67 = fma(c[7], x, c[6]);
+    double h = fma(fma(p67, x2, p45), x4, fma(p23, x2, p01));
     return (neg ? v : v * v) * h;
 }
 
