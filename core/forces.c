@@ -396,28 +396,38 @@ static void law_table(long m, double *restrict X, double *restrict Y, double *re
     for (long k = 0; k < m; k++) law_pair(X + k, Y + k, Z + k, t, C);
 }
 
-/* B where no table fits (very narrow adhesion): the formulas, a square root,
- * a division and a log or two exps per pair. */
+/* B where no table fits (very narrow adhesion): the formulas, branch-free
+ * (so the clones vectorise it): a square root, a division, the log and the
+ * two exps for every pair, the branch selected (d < 1: repulsion, with the
+ * floor and the d = 0 convention of law_slow; else adhesion). */
 KERNEL_CLONES
 static void law_formula(long m, double *restrict X, double *restrict Y, double *restrict Z, const lawp *restrict P,
                         lawc *C) {
-    const double alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec;
-    const int paper = P->paper;
+    const double alpha = P->alpha, gamma = P->gamma, cc = P->c, ec = P->ec, kk = P->k, lfloor = P->lfloor;
+    const int paper = P->paper, rep = P->rep, adh = P->adh;
+    long clamps = 0, zero = 0;
     for (long k = 0; k < m; k++) {
         double x = X[k], y = Y[k], z = Z[k], d2 = x * x + y * y + z * z;
-        if (d2 < 1.0) {
-            law_slow(x, y, z, P->k, P->lfloor, P->rep, X + k, Y + k, Z + k, C);
-            continue;
-        }
-        double dd = sqrt(d2), sep = dd - 1.0;
-        double b = paper ? sep : 2.0 * sep, bc = b + cc;
+        int z0 = d2 == 0, r = d2 < 1.0;
+        zero += z0;
+        double dd = sqrt(d2), inv = z0 ? 1.0 : 1.0 / dd;
+        double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
+        int cl = arg < lfloor;
+        clamps += r & rep & cl;
+        arg = cl ? lfloor : arg;
+        double grep = kk * fast_log(arg) * inv; /* g / d */
+        double sep = dd - 1.0, b = paper ? sep : 2.0 * sep, bc = b + cc;
         /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
         double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
-        double g = P->adh ? -alpha * (bc * e1 - cc * e2) * (1.0 / dd) : 0.0; /* g / d */
-        X[k] = g * x;
-        Y[k] = g * y;
-        Z[k] = g * z;
+        double gadh = -alpha * (bc * e1 - cc * e2) * inv; /* g / d */
+        double g = r ? (rep ? grep : 0.0) : (adh ? gadh : 0.0);
+        int zr = z0 & r;
+        X[k] = zr ? 0.0 : g * x;
+        Y[k] = zr ? 0.0 : g * y;
+        Z[k] = zr ? g : g * z;
     }
+    C->clamps += clamps;
+    C->zero += zero;
 }
 
 #if ST_HAVE_AVX2
