@@ -334,8 +334,8 @@ typedef struct { long npairs, clamps, zero; } lawc;
  *  B. law (AVX2, or C, the same bits): the force (g/d) (r_j - r_i) of every
  *     packed pair, written over r_j - r_i: the table of law_table.c, one
  *     polynomial in d^2 for both branches (no square root, division, log or
- *     exp), the formula (law_slow) for the few closer than ST_LAW_DLO; the
- *     formulas for every pair where no table fits;
+ *     exp), the formula (law_slow) for the few closer than the table's
+ *     dlo (~0.7 CD); the formulas for every pair where no table fits;
  *  C. scatter (scalar): the block's pairs row by row in list order, summed
  *     per row into a register and added to cell i at the row's end,
  *     subtracted from cell j as they come.
@@ -352,7 +352,7 @@ typedef struct {
     int *rb;           /* the list's length at each row end (ST_SER_BLOCK + 1) */
 } plist;
 
-/* Repulsion, l = 1, by the formula (the pairs closer than ST_LAW_DLO, and
+/* Repulsion, l = 1, by the formula (the pairs closer than the table's dlo, and
  * every one where no table fits): r_j - r_i in, the force on i into *fx..;
  * counts a clamp of the log's argument and d = 0 (direction e_z, from i to
  * j > i). Without repulsion: no force (d = 0 still counted). */
@@ -376,7 +376,7 @@ static inline void law_slow(double x, double y, double z, double kk, double lflo
     *fz = z0 ? g : g * z;
 }
 
-/* One pair by the table (law_table.c), or the formula below ST_LAW_DLO. */
+/* One pair by the table (law_table.c), or the formula below the table's dlo. */
 static inline void law_pair(double *X, double *Y, double *Z, const st_law_table *restrict t, lawc *C) {
     double x = *X, y = *Y, z = *Z, d2 = x * x + y * y + z * z;
     if (d2 < t->d2lo) {
@@ -473,15 +473,14 @@ ST_AVX2 static inline void law_row4(double *restrict X, double *restrict Y, doub
  * the arithmetic before it and the loop is bound by that chain's latency
  * (the two passes: 0.69 of its time on Zen 3, the law alone; Estrin's
  * scheme instead of Horner's: 0.93 of that). The lanes closer than
- * ST_LAW_DLO (rare) take law_slow in the first pass, kept in S's last
+ * the table's dlo (rare) take law_slow in the first pass, kept in S's last
  * column and written after the second; a block with more of them than fit
  * there (an extremely dense tissue) takes the portable law. The tail:
  * law_pair. */
 ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
                                    const st_law_table *restrict t, lawc *C, double *restrict S, long K) {
     const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), zero = _mm256_setzero_pd(),
-                  vlo = _mm256_set1_pd(t->vlo), iwr = _mm256_set1_pd(t->iwr), iwa = _mm256_set1_pd(t->iwa),
-                  limr = _mm256_set1_pd(t->nr - 1), lima = _mm256_set1_pd(t->na - 1), nr = _mm256_set1_pd(t->nr),
+                  vlo = _mm256_set1_pd(t->vlo), iw = _mm256_set1_pd(t->iw), lim = _mm256_set1_pd(t->nr + t->na - 1),
                   d2lo = _mm256_set1_pd(t->d2lo);
     double *restrict TT = S, *restrict MU = S + K, *restrict SW = S + 2 * K + K / 2; /* SW: the slow lanes */
     int *restrict IX = (int *)(S + 2 * K);
@@ -491,12 +490,11 @@ ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict 
     for (long k = 0; k < m4; k += 4) {
         __m256d x = _mm256_loadu_pd(X + k), y = _mm256_loadu_pd(Y + k), z = _mm256_loadu_pd(Z + k);
         __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)), _mm256_mul_pd(z, z));
-        __m256d v = _mm256_sub_pd(d2, one), neg = _mm256_cmp_pd(v, zero, _CMP_LT_OQ);
-        __m256d sv = _mm256_blendv_pd(_mm256_mul_pd(v, iwa), _mm256_mul_pd(_mm256_sub_pd(v, vlo), iwr), neg);
-        __m256d fl = _mm256_min_pd(_mm256_max_pd(_mm256_floor_pd(sv), zero), _mm256_blendv_pd(lima, limr, neg));
+        __m256d v = _mm256_sub_pd(d2, one), sv = _mm256_mul_pd(_mm256_sub_pd(v, vlo), iw);
+        __m256d fl = _mm256_min_pd(_mm256_max_pd(_mm256_floor_pd(sv), zero), lim);
         _mm256_storeu_pd(TT + k, _mm256_fmsub_pd(two, _mm256_sub_pd(sv, fl), one));
-        _mm256_storeu_pd(MU + k, _mm256_blendv_pd(_mm256_mul_pd(v, v), v, neg));
-        _mm_storeu_si128((__m128i *)(IX + k), _mm256_cvttpd_epi32(_mm256_blendv_pd(_mm256_add_pd(fl, nr), fl, neg)));
+        _mm256_storeu_pd(MU + k, _mm256_mul_pd(v, _mm256_blendv_pd(v, one, _mm256_cmp_pd(v, zero, _CMP_LT_OQ))));
+        _mm_storeu_si128((__m128i *)(IX + k), _mm256_cvttpd_epi32(fl));
         int slow = _mm256_movemask_pd(_mm256_cmp_pd(d2, d2lo, _CMP_LT_OQ));
         if (__builtin_expect(slow, 0))
             for (int l = 0; l < 4; l++)

@@ -251,24 +251,26 @@ typedef struct st_checkpoint {
 /* ===== The kernel's pair law as a table (law_table.c) =================== */
 
 #define ST_LAW_DEG 7         /* degree of every piece: rows of 8 coefficients */
-#define ST_LAW_DLO 0.7       /* closer pairs take the formula (forces.c) */
-#define ST_LAW_MAXNR 256     /* pieces of the repulsion, v = d^2 - 1 in [DLO^2 - 1, 0) */
-#define ST_LAW_MAXNA 512     /* pieces of the adhesion, v in [0, rc^2 - 1) */
+#define ST_LAW_DLO 0.7       /* closer pairs take the formula (forces.c), from the piece boundary below */
+#define ST_LAW_MAXQ 8        /* pieces as narrow as 2^-8 in v = d^2 - 1 at most */
+#define ST_LAW_MAXROWS 1024  /* pieces of both branches at most */
 
-/* g(d)/d of the pairs of rest length 1 with ST_LAW_DLO <= d < rc: v P(v)
+/* g(d)/d of the pairs of rest length 1 with dlo <= d < rc: v P(v)
  * (repulsion, d < 1) or v^2 H(v) (adhesion), v = d^2 - 1, P and H
- * polynomials of degree ST_LAW_DEG on nr and na equal pieces (monomials in t
- * in [-1, 1]); deg = -1: the formulas (no table fits). Set from the phase's
- * parameters by st_law_table_set; depends only on k, the log floor, alpha,
- * gamma, the form, the components and rc (not snapshotted: rebuilt). */
+ * polynomials of degree ST_LAW_DEG on equal pieces of width w = 2^-q
+ * (monomials in t in [-1, 1]), nr of them from vlo to 0, na from 0 to
+ * rc^2 - 1 (a piece boundary at v = 0, exactly); deg = -1: the formulas (no
+ * table fits). Set from the phase's parameters by st_law_table_set;
+ * depends only on k, the log floor, alpha, gamma, the form, the components
+ * and rc (not snapshotted: rebuilt). */
 typedef struct {
     double alpha, gamma, rc2, k, lfloor;
     int paper, rep, adh, ready, deg;
     int nr, na;              /* pieces of each branch */
-    double vlo, d2lo;        /* ST_LAW_DLO^2 - 1, ST_LAW_DLO^2 */
-    double iwr, iwa;         /* nr / (0 - vlo), na / (rc^2 - 1) */
+    double w, iw;            /* the pieces' width 2^-q and 2^q */
+    double vlo, d2lo;        /* -nr w (the largest multiple of w below ST_LAW_DLO^2 - 1), 1 + vlo */
     /* co[row][m]: t^m; rows 0 .. nr - 1 the repulsion's pieces, nr .. nr + na - 1 the adhesion's */
-    double co[ST_LAW_MAXNR + ST_LAW_MAXNA][ST_LAW_DEG + 1] __attribute__((aligned(64)));
+    double co[ST_LAW_MAXROWS][ST_LAW_DEG + 1] __attribute__((aligned(64)));
 } st_law_table;
 
 void st_law_table_set(st_law_table *t, const st_params *p, double rc);
@@ -278,23 +280,21 @@ void st_law_table_set(st_law_table *t, const st_params *p, double rc);
 double st_law_table_error(const st_law_table *t, int branch, double *rel);
 double st_law_exact(const st_law_table *t, double d2);
 /* Tests: the kernel's law over m pairs of rest length 1 (X, Y, Z: r_j - r_i
- * in, the force on i out; d < ST_LAW_DLO by the formula) by path 0 (portable
- * C) or 1 (AVX2); -1 where this CPU or build lacks the path. */
+ * in, the force on i out; d < dlo by the formula) by path 0 (portable C) or
+ * 1 (AVX2); -1 where this CPU or build lacks the path. */
 int st_kernel_law_path(const st_law_table *t, long m, double *X, double *Y, double *Z, int path);
 
-/* g(d)/d at ST_LAW_DLO^2 <= d^2 < rc^2 with the table (deg >= 0), with the
+/* g(d)/d at d2lo <= d^2 < rc^2 with the table (deg >= 0), with the
  * operations of the kernel's vector version (forces.c), so the same bits. */
 static inline double st_law_eval(const st_law_table *t, double d2) {
-    double v = d2 - 1.0;
-    int neg = v < 0;
-    double s = neg ? (v - t->vlo) * t->iwr : v * t->iwa, fl = floor(s), lim = neg ? t->nr - 1 : t->na - 1;
+    double v = d2 - 1.0, s = (v - t->vlo) * t->iw, fl = floor(s), lim = t->nr + t->na - 1;
     fl = fl > 0.0 ? fl : 0.0;
     fl = fl < lim ? fl : lim;
-    const double *c = t->co[(int)fl + (neg ? 0 : t->nr)];
+    const double *c = t->co[(int)fl];
     double x = fma(2.0, s - fl, -1.0), x2 = x * x, x4 = x2 * x2; /* Estrin's scheme */
     double p01 = fma(c[1], x, c[0]), p23 = fma(c[3], x, c[2]), p45 = fma(c[5], x, c[4]), p67 = fma(c[7], x, c[6]);
     double h = fma(fma(p67, x2, p45), x4, fma(p23, x2, p01));
-    return (neg ? v : v * v) * h;
+    return v * (v < 0 ? 1.0 : v) * h;
 }
 
 /* ===== The simulation ==================================================== */

@@ -13,30 +13,32 @@
  * difference of two numbers ~c). Instead, with v = d^2 - 1:
  *   repulsion:  g/d = v P(v),   P(v) = k log1p(v) / (2 v sqrt(1 + v)),  v in [vlo, 0)
  *   adhesion:   g/d = v^2 H(v), H analytic (f(0) = f'(0) = 0),         v in [0, rc^2 - 1)
- * P and H are fitted on nr and na equal pieces of their intervals by
+ * P and H are fitted on equal pieces of width w = 2^-q (nr of them from
+ * vlo = -nr w, the piece boundary at or below ST_LAW_DLO^2 - 1, to 0; na
+ * from 0 to rc^2 - 1: both branches meet at a piece boundary, exactly) by
  * Chebyshev interpolation of degree ST_LAW_DEG (7) at 8 nodes, computed in
  * long double (H through q(x) = (1 + x) e^{-x} - 1 summed as a series for
  * small x, so there is no cancellation), and stored as monomials in t in
  * [-1, 1], one row of 8 coefficients (64 bytes, one cache line) per piece:
  * the repulsion's pieces first, then the adhesion's. The kernel evaluates
- *   s = (v - vlo) nr/(0 - vlo) or v na/(rc^2 - 1), k = clamp(floor(s)),
- *   t = 2 (s - k) - 1, Horner's rule with fma() from the row's top,
+ *   s = (v - vlo) 2^q (exact but for the subtraction), k = clamp(floor(s)),
+ *   t = 2 (s - k) - 1, Estrin's scheme with fma(),
  *   g/d = v h or v^2 h
- * (st_law_eval): no square root, division, log or exp. The pairs closer
- * than ST_LAW_DLO (0.7 CD; below every scene's log floor, which is at most
- * 0.5) take the formula (forces.c, law_slow): 3e-4 of the repulsive pairs
- * of the filled tissue, ~1e-4 of all.
+ * (st_law_eval): no square root, division, log or exp, and one linear map
+ * for both branches. The pairs closer than dlo = sqrt(1 + vlo) (just
+ * below 0.7 CD, and above every scene's log floor, at most 0.5) take the
+ * formula (forces.c, law_slow): ~1e-4 of the pairs of the filled tissue.
  *
- * nr and na are the smallest powers of two (from 4 and 16, up to
- * ST_LAW_MAXNR and ST_LAW_MAXNA) for which each branch, evaluated exactly
- * as the kernel does, is within 1e-15 of its max |g/d| of the long-double
- * law everywhere, and within 1e-14 relative wherever |g/d| > 1e-6 of its
- * maximum, on 4096 points plus every piece's ends; both are tighter than the
- * double-precision formulas it replaces (tests/unit/test_perf_equiv.c). For
- * the reference parameters: nr = 16, na = 128 (docs/performance.md,
- * fourteenth pass). A scene whose law does not fit (very large gamma, e.g.
- * 60) keeps the formulas: deg = -1. A branch the scene does not name is a
- * piece of zeros.
+ * q is the smallest (from 2, up to ST_LAW_MAXQ) for which each branch,
+ * evaluated exactly as the kernel does, is within 1e-15 of its max |g/d|
+ * of the long-double law everywhere, and within 0.7e-14 relative wherever
+ * |g/d| > 1e-6 of its maximum, on 4096 points plus every piece's ends (the
+ * tests check 1e-14 on 10^5 points); both are tighter than the
+ * double-precision formulas it replaces (tests/unit/test_perf_equiv.c).
+ * For the reference parameters: q = 6, nr = 33, na = 192
+ * (docs/performance.md, fourteenth pass). A scene whose law does not fit
+ * (very large gamma, e.g. 300) keeps the formulas: deg = -1. A branch the
+ * scene does not name is pieces of zeros.
  *
  * (Not GSL's gsl_cheb_*: they fit and evaluate in double, and the laws in
  * double lose digits near d = 1; the nodes' values and the coefficients here
@@ -132,9 +134,9 @@ static void fit(st_law_table *t, int branch, int row0, int np, ld lo, ld w) {
  * sees them) and the worst errors there: *abs over the branch's max |g/d|,
  * *rel where |g/d| > 1e-6 of it. M points, plus every piece's ends. */
 static void branch_error(const st_law_table *t, int branch, int M, double *abs_, double *rel_) {
-    double lo = branch ? 1.0 : 1.0 + t->vlo, hi = branch ? t->rc2 : 1.0;
+    double lo = branch ? 1.0 : t->d2lo, hi = branch ? t->rc2 : 1.0;
     int np = branch ? t->na : t->nr;
-    double w = (hi - lo) / np;
+    double w = t->w;
     ld gmax = 0, emax = 0, rmax = 0;
     for (int pass = 0; pass < 2; pass++)
         for (int i = 0; i < M + 2 * np; i++) {
@@ -174,37 +176,42 @@ void st_law_table_set(st_law_table *t, const st_params *p, double rc) {
     t->ready = 1;
     t->deg = -1;
     t->vlo = ST_LAW_DLO * ST_LAW_DLO - 1.0;
-    t->d2lo = ST_LAW_DLO * ST_LAW_DLO;
-    if ((!rep && !adh) || !(rc2 > 1) || !(p->log_floor < ST_LAW_DLO) || !isfinite(p->k)) return;
+    t->d2lo = 1.0 + t->vlo;
+    if ((!rep && !adh) || !(rc2 >= 1) || (adh && !(rc2 > 1)) || !isfinite(p->k)) return;
     if (adh && (!isfinite(p->alpha) || !(p->gamma > 0) || !isfinite(p->gamma))) return;
-    double span = rc2 - 1;
-    /* The repulsion's pieces, then the adhesion's: the fewest that fit. */
-    for (int branch = 0; branch < 2; branch++) {
-        int on = branch ? adh && p->alpha != 0 : rep && p->k != 0;
-        int np = on ? (branch ? 16 : 4) : 1, max = branch ? ST_LAW_MAXNA : ST_LAW_MAXNR, ok = 0;
-        for (; np <= max && !ok; np *= 2) {
-            if (branch) {
-                t->na = np;
-                t->iwa = np / span;
-            } else {
-                t->nr = np;
-                t->iwr = np / (0.0 - t->vlo);
+    const double span = adh ? rc2 - 1 : 0, vlo0 = ST_LAW_DLO * ST_LAW_DLO - 1.0;
+    const int on[2] = {rep && p->k != 0, adh && p->alpha != 0};
+    /* The widest pieces (2^-q) on which both branches fit. */
+    for (int q = 2; q <= ST_LAW_MAXQ; q++) {
+        double w = ldexp(1.0, -q);
+        int nr = (int)ceil(-vlo0 / w), na = (int)ceil(span / w);
+        if (nr + na > ST_LAW_MAXROWS) break;
+        t->w = w;
+        t->iw = ldexp(1.0, q);
+        t->nr = nr;
+        t->na = na;
+        t->vlo = -nr * w;
+        t->d2lo = 1.0 + t->vlo;
+        if (!(t->d2lo > p->log_floor * p->log_floor)) break; /* the floor is for the formula */
+        int ok = 1;
+        for (int branch = 0; branch < 2 && ok; branch++) {
+            int row0 = branch ? nr : 0, np = branch ? na : nr;
+            if (!np) continue;
+            if (!on[branch]) {
+                memset(t->co[row0], 0, sizeof t->co[0] * (size_t)np);
+                continue;
             }
-            if (!on) {
-                memset(t->co[branch ? t->nr : 0], 0, sizeof t->co[0]);
-                ok = 1;
-                break;
-            }
-            if (branch) fit(t, 1, t->nr, np, 0, (ld)span / np);
-            else fit(t, 0, 0, np, (ld)t->vlo, (ld)(0.0 - t->vlo) / np);
+            fit(t, branch, row0, np, branch ? 0 : (ld)t->vlo, (ld)w);
             double ea, er;
             branch_error(t, branch, NCHECK, &ea, &er);
             ok = ea <= 1e-15 && er <= 0.7e-14; /* a margin: the tests check 10^5 points */
-            if (ok) break;
         }
-        if (!ok) return; /* deg stays -1: the formulas */
+        if (ok) {
+            t->deg = ST_LAW_DEG;
+            return;
+        }
     }
-    t->deg = ST_LAW_DEG;
+    t->deg = -1; /* no width fits: the formulas */
 }
 
 double st_law_table_error(const st_law_table *t, int branch, double *rel) {

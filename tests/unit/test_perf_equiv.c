@@ -658,21 +658,24 @@ static void check_law_table(void) {
             st_sim_free(s);
         }
     }
-    dp_gamma = 60.0; /* too narrow for degree 7 on 512 pieces: the formulas */
+    dp_gamma = 300.0; /* too narrow for degree 7 on pieces of 2^-8: the formulas */
     dp_form = "reference";
     st_sim *s = dense_packing(300, 6.0, 8.0, 7);
     if (s) {
-        CHECK(s->law.deg == -1, "adhesion gamma 60: no table fits, the kernel keeps the formulas (degree %d)",
+        CHECK(s->law.deg == -1, "adhesion gamma 300: no table fits, the kernel keeps the formulas (degree %d)",
               s->law.deg);
-        check_equivalence(s, "formula law, gamma 60");
+        check_equivalence(s, "formula law, gamma 300");
         st_sim_free(s);
     }
     dp_gamma = 7.0;
     dp_alpha = 0.0;
     s = dense_packing(300, 6.0, 8.0, 8);
     if (s) {
-        CHECK(s->law.deg == ST_LAW_DEG && s->law.na == 1 && s->law.co[s->law.nr][0] == 0,
-              "adhesion alpha 0: the adhesion a piece of zeros (%d pieces, degree %d)", s->law.na, s->law.deg);
+        int zeros = 1;
+        for (int r = s->law.nr; r < s->law.nr + s->law.na; r++)
+            for (int m = 0; m <= ST_LAW_DEG; m++) zeros &= s->law.co[r][m] == 0;
+        CHECK(s->law.deg == ST_LAW_DEG && s->law.na > 0 && zeros,
+              "adhesion alpha 0: the adhesion's pieces all zeros (%d pieces, degree %d)", s->law.na, s->law.deg);
         check_equivalence(s, "table law, alpha 0");
         st_sim_free(s);
     }
