@@ -593,14 +593,22 @@ static void pack_scalar(const double *restrict pos, const int *restrict start, c
     }
 }
 
+/* The list's columns, held in registers across the packing's loop (through
+ * the plist the compiler reloads them after every store of j: a vector
+ * integer store may alias anything; 0.91 of the fill's time on Zen 3). */
+typedef struct {
+    double *restrict x, *restrict y, *restrict z;
+    int *restrict j;
+} pcols;
+
 #if ST_HAVE_AVX512
 #define AVX512 ST_AVX512
 
-AVX512 static inline void put8(plist *L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
-    _mm512_storeu_pd(L->x + q, _mm512_maskz_compress_pd(mk, x));
-    _mm512_storeu_pd(L->y + q, _mm512_maskz_compress_pd(mk, y));
-    _mm512_storeu_pd(L->z + q, _mm512_maskz_compress_pd(mk, z));
-    _mm256_storeu_si256((__m256i *)(L->j + q), _mm256_maskz_compress_epi32(mk, j));
+AVX512 static inline void put8(pcols L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
+    _mm512_storeu_pd(L.x + q, _mm512_maskz_compress_pd(mk, x));
+    _mm512_storeu_pd(L.y + q, _mm512_maskz_compress_pd(mk, y));
+    _mm512_storeu_pd(L.z + q, _mm512_maskz_compress_pd(mk, z));
+    _mm256_storeu_si256((__m256i *)(L.j + q), _mm256_maskz_compress_epi32(mk, j));
 }
 
 /* r_j of the m cells idx into 3 columns (scalar loads: faster than gathers
@@ -645,8 +653,10 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
             copy_rj(pos, nbr + start[i], stop[i] - start[i], GX + g, GY + g, GZ + g);
             g += stop[i] - start[i];
         }
+    const pcols C = {L->x, L->y, L->z, L->j};
+    int *restrict rb = L->rb;
     long na = 0;
-    L->rb[0] = 0;
+    rb[0] = 0;
     g = 0;
     for (int i = i0; i < i1; i++) {
         if (flat) g = start[i] - base;
@@ -660,11 +670,11 @@ AVX512 static void pack_avx512(const double *restrict pos, const int *restrict s
             __m256i j = _mm256_maskz_loadu_epi32(live, row + k);
             __m512d dx, dy, dz, d2 = st_sep8(live, GX + g + k, GY + g + k, GZ + g + k, xi, yi, zi, &box, &dx, &dy, &dz);
             __mmask8 ma = live & ~_mm256_cmpeq_epi32_mask(j, sj) & _mm512_cmp_pd_mask(d2, cut2, _CMP_LT_OQ);
-            put8(L, na, ma, dx, dy, dz, j);
+            put8(C, na, ma, dx, dy, dz, j);
             na += __builtin_popcount(ma);
         }
         g += e;
-        L->rb[i - i0 + 1] = (int)na;
+        rb[i - i0 + 1] = (int)na;
     }
 }
 #endif
@@ -678,19 +688,19 @@ static const int32_t pack_lut_pd[16][8] __attribute__((aligned(32))) = {
     {6, 7, 0, 1, 0, 1, 0, 1}, {0, 1, 6, 7, 0, 1, 0, 1}, {2, 3, 6, 7, 0, 1, 0, 1}, {0, 1, 2, 3, 6, 7, 0, 1},
     {4, 5, 6, 7, 0, 1, 0, 1}, {0, 1, 4, 5, 6, 7, 0, 1}, {2, 3, 4, 5, 6, 7, 0, 1}, {0, 1, 2, 3, 4, 5, 6, 7}};
 
-ST_AVX2 static inline void put4(plist *L, long q, int mk, __m256d x, __m256d y, __m256d z, __m128i j) {
+ST_AVX2 static inline void put4(pcols L, long q, int mk, __m256d x, __m256d y, __m256d z, __m128i j) {
     const __m256i p = _mm256_load_si256((const __m256i *)pack_lut_pd[mk]);
-    _mm256_storeu_pd(L->x + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(x), p)));
-    _mm256_storeu_pd(L->y + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(y), p)));
-    _mm256_storeu_pd(L->z + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(z), p)));
-    _mm_storeu_si128((__m128i *)(L->j + q), _mm_shuffle_epi8(j, _mm_load_si128((const __m128i *)st_lut_ep4[mk])));
+    _mm256_storeu_pd(L.x + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(x), p)));
+    _mm256_storeu_pd(L.y + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(y), p)));
+    _mm256_storeu_pd(L.z + q, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(z), p)));
+    _mm_storeu_si128((__m128i *)(L.j + q), _mm_shuffle_epi8(j, _mm_load_si128((const __m128i *)st_lut_ep4[mk])));
 }
 
 /* Four candidates of row i: r_j (rx, ry, rz) and j, the lanes not in
  * `live` ignored; appended to L as pack_scalar does. */
 ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, __m128i j, __m256d xi, __m256d yi,
                                  __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d cut2,
-                                 plist *L, long *na) {
+                                 pcols L, long *na) {
     __m256d dx = st_min_image4(_mm256_sub_pd(rx, xi), w, iw), dy = st_min_image4(_mm256_sub_pd(ry, yi), d, id),
             dz = _mm256_sub_pd(rz, zi);
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
@@ -712,8 +722,10 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
                               plist *L, double *restrict G, long K) {
     const __m256d w = _mm256_set1_pd(P->w), d = _mm256_set1_pd(P->d), iw = _mm256_set1_pd(1.0 / P->w),
                   id = _mm256_set1_pd(1.0 / P->d), cut2 = _mm256_set1_pd(P->cut2);
+    const pcols C = {L->x, L->y, L->z, L->j};
+    int *restrict rb = L->rb;
     long na = 0;
-    L->rb[0] = 0;
+    rb[0] = 0;
     for (int i = i0; i < i1; i++) {
         const __m256d xi = _mm256_set1_pd(pos[3 * i]), yi = _mm256_set1_pd(pos[3 * i + 1]),
                       zi = _mm256_set1_pd(pos[3 * i + 2]);
@@ -725,22 +737,22 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
         for (; k + 4 <= e; k += 4) {
             __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
             st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
-            pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, L, &na);
+            pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, C, &na);
         }
         if (k < e && e >= 4) { /* the row's last four, those already packed masked off */
             const int left = (int)(e - k);
             k = e - 4;
             st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
             pack4((0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
-                  iw, d, id, cut2, L, &na);
+                  iw, d, id, cut2, C, &na);
         } else if (k < e) { /* a row of fewer than four */
             const int left = (int)(e - k);
             int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
             st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
             pack4((1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, cut2,
-                  L, &na);
+                  C, &na);
         }
-        L->rb[i - i0 + 1] = (int)na;
+        rb[i - i0 + 1] = (int)na;
     }
 }
 #endif
