@@ -352,25 +352,32 @@ typedef struct {
     int *rb;           /* the list's length at each row end (ST_SER_BLOCK + 1) */
 } plist;
 
-/* Repulsion, l = 1, by the formula (the pairs closer than the table's dlo, and
- * every one where no table fits): r_j - r_i in, the force on i into *fx..;
- * counts a clamp of the log's argument and d = 0 (direction e_z, from i to
- * j > i). Without repulsion: no force (d = 0 still counted). */
+/* The log spring, l = 1, by the formula: g/d at the distance dd (d = 0:
+ * 1/d taken as 1, the force then along e_z); *cl: the log's argument was
+ * floored. Branch-free (law_formula's clones vectorise it). */
+static inline double rep_g(double dd, int z0, double kk, double lfloor, int *cl) {
+    double inv = z0 ? 1.0 : 1.0 / dd;
+    double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
+    *cl = arg < lfloor;
+    arg = *cl ? lfloor : arg;
+    return kk * fast_log(arg) * inv; /* g / d */
+}
+
+/* Repulsion, l = 1, by the formula (the pairs closer than the table's dlo):
+ * r_j - r_i in, the force on i into *fx..; counts a clamp of the log's
+ * argument and d = 0 (direction e_z, from i to j > i). Without repulsion:
+ * no force (d = 0 still counted). */
 static inline void law_slow(double x, double y, double z, double kk, double lfloor, int rep, double *fx, double *fy,
                             double *fz, lawc *C) {
     double d2 = x * x + y * y + z * z;
-    int z0 = d2 == 0;
+    int z0 = d2 == 0, cl;
     C->zero += z0;
     if (!rep) {
         *fx = *fy = *fz = 0.0;
         return;
     }
-    double dd = sqrt(d2), inv = z0 ? 1.0 : 1.0 / dd;
-    double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
-    int cl = arg < lfloor;
+    double g = rep_g(sqrt(d2), z0, kk, lfloor, &cl);
     C->clamps += cl;
-    arg = cl ? lfloor : arg;
-    double g = kk * fast_log(arg) * inv; /* g / d */
     *fx = z0 ? 0.0 : g * x;
     *fy = z0 ? 0.0 : g * y;
     *fz = z0 ? g : g * z;
@@ -408,18 +415,14 @@ static void law_formula(long m, double *restrict X, double *restrict Y, double *
     long clamps = 0, zero = 0;
     for (long k = 0; k < m; k++) {
         double x = X[k], y = Y[k], z = Z[k], d2 = x * x + y * y + z * z;
-        int z0 = d2 == 0, r = d2 < 1.0;
+        int z0 = d2 == 0, r = d2 < 1.0, cl;
         zero += z0;
-        double dd = sqrt(d2), inv = z0 ? 1.0 : 1.0 / dd;
-        double arg = 1.0 + (dd - 1.0); /* 1 + s / l_f, l_f = 1 */
-        int cl = arg < lfloor;
+        double dd = sqrt(d2), grep = rep_g(dd, z0, kk, lfloor, &cl);
         clamps += r & rep & cl;
-        arg = cl ? lfloor : arg;
-        double grep = kk * fast_log(arg) * inv; /* g / d */
         double sep = dd - 1.0, b = paper ? sep : 2.0 * sep, bc = b + cc;
         /* f(b) = (b + c) e^{-g (b+c)^2} - c e^{-g b^2} e^{-g c^2} */
         double e1 = fast_exp(-gamma * bc * bc), e2 = fast_exp(-gamma * b * b) * ec;
-        double gadh = -alpha * (bc * e1 - cc * e2) * inv; /* g / d */
+        double gadh = -alpha * (bc * e1 - cc * e2) * (1.0 / dd); /* g / d (used where d >= 1) */
         double g = r ? (rep ? grep : 0.0) : (adh ? gadh : 0.0);
         int zr = z0 & r;
         X[k] = zr ? 0.0 : g * x;
