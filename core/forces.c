@@ -324,9 +324,9 @@ typedef struct { long npairs, clamps, zero; } lawc;
  *
  * Per block of ST_SER_BLOCK rows (parallel.threads = 1: all rows in order;
  * > 1: the blocks of each chunk, into the chunk's partials):
- *  A. pack (one pass; AVX-512 compress where the CPU has it, AVX2 and a
- *     table of permutes where it has that, else a branch-free scalar loop,
- *     all building the same list): for every candidate j of row i, r_j - r_i
+ *  A. pack (one pass; AVX2 and a table of permutes where the CPU has it,
+ *     AVX-512 CPUs included, else a branch-free scalar loop, both building
+ *     the same list): for every candidate j of row i, r_j - r_i
  *     (minimum image) and d^2; the pairs with d^2 < cut2 (rc^2, or 1 without
  *     adhesion) appended, in list order, to one packed list (r_j - r_i, j),
  *     with its length at every row end; candidates beyond the cut-off (and
@@ -571,10 +571,10 @@ static void law(long m, double *restrict X, double *restrict Y, double *restrict
 
 /* A, scalar: rows i0 .. i1 - 1. Appends to the list at every candidate and
  * advances it by its flag (branch-free), so the list may be written one
- * lane beyond its end. G, K: the vector versions' scratch (unused here). */
+ * lane beyond its end. */
 static void pack_scalar(const double *restrict pos, const int *restrict start, const int *restrict stop,
                         const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
-                        plist *L, double *restrict G, long K) {
+                        plist *L) {
     const double w = P->w, d = P->d, iw = 1.0 / w, id = 1.0 / d, cut2 = P->cut2;
     long na = 0;
     L->rb[0] = 0;
@@ -603,84 +603,6 @@ typedef struct {
     double *restrict x, *restrict y, *restrict z;
     int *restrict j;
 } pcols;
-
-#if ST_HAVE_AVX512
-#define AVX512 ST_AVX512
-
-AVX512 static inline void put8(pcols L, long q, __mmask8 mk, __m512d x, __m512d y, __m512d z, __m256i j) {
-    _mm512_storeu_pd(L.x + q, _mm512_maskz_compress_pd(mk, x));
-    _mm512_storeu_pd(L.y + q, _mm512_maskz_compress_pd(mk, y));
-    _mm512_storeu_pd(L.z + q, _mm512_maskz_compress_pd(mk, z));
-    _mm256_storeu_si256((__m256i *)(L.j + q), _mm256_maskz_compress_epi32(mk, j));
-}
-
-/* r_j of the m cells idx into 3 columns (scalar loads: faster than gathers
- * here). */
-static inline void copy_rj(const double *restrict pos, const int *restrict idx, long m, double *restrict X,
-                           double *restrict Y, double *restrict Z) {
-    for (long k = 0; k < m; k++) {
-        const double *pj = pos + 3 * idx[k];
-        X[k] = pj[0];
-        Y[k] = pj[1];
-        Z[k] = pj[2];
-    }
-}
-
-/* A with AVX-512: r_j first copied (scalar loads: faster than gathers here)
- * into G (3 columns of the block's candidates, list order), then 8
- * candidates of a row at a time (the tail masked); the same operations as
- * pack_scalar lane by lane, so the same list. Writes up to 8 lanes beyond
- * the list's end. */
-AVX512 static void pack_avx512(const double *restrict pos, const int *restrict start, const int *restrict stop,
-                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
-                               plist *L, double *restrict G, long K) {
-    const st_box8 box = st_box8_set(P->w, P->d);
-    const __m512d cut2 = _mm512_set1_pd(P->cut2);
-    double *restrict GX = G, *restrict GY = G + K, *restrict GZ = G + 2 * K;
-    /* The rows in order with little free room between them (a build lays a
-     * block's rows back to back; the free room holds cells): copied as one
-     * run, the room included, row i's candidates at start[i] - start[i0] (no
-     * loop exit per row); else row by row, one after another. */
-    const long base = start[i0], span = stop[i1 - 1] - base;
-    long gap = span;
-    int flat = 1;
-    for (int i = i0; i < i1; i++) {
-        flat &= i == i0 || start[i] >= stop[i - 1];
-        gap -= stop[i] - start[i];
-    }
-    flat &= gap <= ST_NL_GAPMAX && span + 8 <= K;
-    long g = 0;
-    if (flat) copy_rj(pos, nbr + base, span, GX, GY, GZ);
-    else
-        for (int i = i0; i < i1; i++) { /* the rows one after another */
-            copy_rj(pos, nbr + start[i], stop[i] - start[i], GX + g, GY + g, GZ + g);
-            g += stop[i] - start[i];
-        }
-    const pcols C = {L->x, L->y, L->z, L->j};
-    int *restrict rb = L->rb;
-    long na = 0;
-    rb[0] = 0;
-    g = 0;
-    for (int i = i0; i < i1; i++) {
-        if (flat) g = start[i] - base;
-        const __m512d xi = _mm512_set1_pd(pos[3 * i]), yi = _mm512_set1_pd(pos[3 * i + 1]),
-                      zi = _mm512_set1_pd(pos[3 * i + 2]);
-        const __m256i sj = _mm256_set1_epi32(sib[i] > i ? sib[i] : -1);
-        const int *restrict row = nbr + start[i];
-        const long e = stop[i] - start[i];
-        for (long k = 0; k < e; k += 8) {
-            __mmask8 live = st_live8(e - k);
-            __m256i j = _mm256_maskz_loadu_epi32(live, row + k);
-            __m512d dx, dy, dz, d2 = st_sep8(live, GX + g + k, GY + g + k, GZ + g + k, xi, yi, zi, &box, &dx, &dy, &dz);
-            __mmask8 ma = live & ~_mm256_cmpeq_epi32_mask(j, sj) & _mm512_cmp_pd_mask(d2, cut2, _CMP_LT_OQ);
-            put8(C, na, ma, dx, dy, dz, j);
-            na += __builtin_popcount(ma);
-        }
-        g += e;
-        rb[i - i0 + 1] = (int)na;
-    }
-}
-#endif
 
 #if ST_HAVE_AVX2
 /* AVX2 has no compress: the double lanes of a 4-bit mask moved to the
@@ -718,11 +640,14 @@ ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, _
  * packed masked off (a row of fewer than four: the dead lanes read cell i;
  * 0.98-0.99 of the kernel's time on the fill, against a tail of its own
  * everywhere); the same operations as pack_scalar lane by lane, so the same
- * list. Writes up to 4 lanes beyond the list's end. G, K: the AVX-512
- * version's scratch (unused here). */
+ * list. Writes up to 4 lanes beyond the list's end. Also the packing
+ * where the CPU has AVX-512: there, on Zen 5, an AVX-512 version by
+ * compress (8 lanes, r_j first copied into columns, or loaded as here)
+ * took 1.05-1.12x the fill's time and 1.09x base100's (docs/performance.md,
+ * fifteenth pass), so it was removed. */
 ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
-                              plist *L, double *restrict G, long K) {
+                              plist *L) {
     const __m256d w = _mm256_set1_pd(P->w), d = _mm256_set1_pd(P->d), iw = _mm256_set1_pd(1.0 / P->w),
                   id = _mm256_set1_pd(1.0 / P->d), cut2 = _mm256_set1_pd(P->cut2);
     const pcols C = {L->x, L->y, L->z, L->j};
@@ -761,12 +686,9 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
 #endif
 
 typedef void (*pack_fn)(const double *, const int *, const int *, const int *, const int *, int, int, const lawp *,
-                        plist *, double *, long);
+                        plist *);
 
 static pack_fn pack_pick(void) {
-#if ST_HAVE_AVX512
-    if (st_avx512_usable()) return pack_avx512;
-#endif
 #if ST_HAVE_AVX2
     if (st_avx2_usable()) return pack_avx2;
 #endif
@@ -821,7 +743,7 @@ static void rows_blocks(const st_sim *s, const double *restrict pos, double *res
     plist L = plist_at(W, K, rb);
     for (int i0 = r0; i0 < r1; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < r1 ? i0 + ST_SER_BLOCK : r1;
-        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, P, &L, W + 4 * K, K);
+        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, P, &L);
         long m = rb[i1 - i0];
         C->npairs += m;
         law(m, L.x, L.y, L.z, P, C, W + 4 * K, K);
@@ -892,7 +814,7 @@ long st_close_pairs(st_sim *s, const double *pos, st_pair_fn fn, void *ctx) {
     long count = 0;
     for (int i0 = 0; i0 < s->n; i0 += ST_SER_BLOCK) {
         int i1 = i0 + ST_SER_BLOCK < s->n ? i0 + ST_SER_BLOCK : s->n;
-        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, &P, &R, nl->kbuf + 4 * K, K); /* cut2 = 1 */
+        pack(pos, nl->start, nl->stop, nl->nbr, s->sib, i0, i1, &P, &R); /* cut2 = 1 */
         for (int i = i0; i < i1; i++) {
             for (long q = R.rb[i - i0]; q < R.rb[i - i0 + 1]; q++) {
                 double dx[3] = {R.x[q], R.y[q], R.z[q]};

@@ -148,8 +148,6 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
                               lie back to back and share them at the block's end (the repair inserts there) */
 #define ST_NL_TAIL (ST_SER_BLOCK * ST_NL_SLACK) /* the free room after a block's last row */
 #define ST_NL_BORROW 32    /* rows a repair may shift to reach the free room after them */
-#define ST_NL_GAPMAX 32    /* free entries within a kernel block's rows up to which it copies them as one run (forces.c);
-                              every entry of the list the kernel may read so is a cell */
 #define ST_NL_RR 2048      /* cells a repair gives fresh references at once, beyond which a rebuild (neighbours.c, RR) */
 #define ST_NL_PB_EXTRA 4096 /* cells born since the build that the build's cell list takes, beyond which a repair bins afresh */
 #define ST_SCAN_CHUNK 256  /* per-step scans: the exact pass runs only over chunks whose vectorised check finds work */

@@ -681,7 +681,7 @@ static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap,
         if (!sorted || ne) len = sort_row(*buf, start[i], len);
         nl->stop[i] = (int)len;
         if (block_tail(i, jb->n)) { /* room for the repair, shared by the block's rows (row_merge) */
-            for (int q = 0; q < ST_NL_TAIL; q++) (*buf)[len++] = i; /* (a cell: the kernel may read free room) */
+            for (int q = 0; q < ST_NL_TAIL; q++) (*buf)[len++] = i; /* (a cell: a reader of free room stays in bounds) */
         }
         nl->lim[i] = (int)len;
     }
@@ -940,7 +940,7 @@ static int row_delete(st_nlist *nl, int r, int v) {
     int *a = nl->nbr, e = nl->stop[r], lo = lower_bound(a, nl->start[r], e, v);
     if (lo == e || a[lo] != v) return 0;
     memmove(a + lo, a + lo + 1, sizeof(int) * (size_t)(e - lo - 1));
-    a[e - 1] = r; /* free room holds the row's own index (the kernel may read it: forces.c) */
+    a[e - 1] = r; /* free room holds the row's own index (a cell) */
     nl->stop[r] = e - 1;
     return 1;
 }

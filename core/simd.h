@@ -21,7 +21,7 @@
 /* The minimum image of a difference on a period w (iw = 1 / w): dx - w k,
  * k = dx / w rounded to the nearest integer (ties to even), as two roundings
  * (w k is exact for the |k| <= 2 that occur). The scalar twin of the lanes
- * of st_sep8; branch-free, no masks. */
+ * of st_min_image4 and st_min_image8; branch-free, no masks. */
 static inline double st_min_image(double dx, double w, double iw) { return dx - __builtin_rint(dx * iw) * w; }
 
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
@@ -34,7 +34,7 @@ static inline int st_avx512_usable(void) {
     return !getenv("STRATUM_NO_AVX512") && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
 }
 
-/* The AVX2 paths (target("avx2,fma")): the packing, the adhesion table,
+/* The AVX2 paths (target("avx2,fma")): the packing, the pair-law table,
  * the list scan, the validity pass (unless STRATUM_NO_AVX2 is set). */
 #define ST_HAVE_AVX2 1
 #define ST_AVX2 __attribute__((target("avx2,fma")))
@@ -100,24 +100,6 @@ ST_AVX512 static inline __m512d st_min_image8(__m512d dx, __m512d w, __m512d iw)
                                                                                         _MM_FROUND_NO_EXC), w));
 }
 
-/* Lanes `live` of (x, y, z) - (xi, yi, zi), minimum image in x and y (as
- * st_min_image), into *dx, *dy, *dz; returns d^2 = (dx dx + dy dy) + dz dz.
- * Dead lanes read nothing and hold 0 - r_i. */
-ST_AVX512 static inline __m512d st_sep8(__mmask8 live, const double *x, const double *y, const double *z, __m512d xi,
-                                        __m512d yi, __m512d zi, const st_box8 *b, __m512d *dx_, __m512d *dy_,
-                                        __m512d *dz_) {
-    __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, x), xi), dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, y), yi),
-            dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(live, z), zi);
-    dx = st_min_image8(dx, b->w, b->iw);
-    dy = st_min_image8(dy, b->d, b->id);
-    *dx_ = dx;
-    *dy_ = dy;
-    *dz_ = dz;
-    return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
-}
-
-/* The live lanes of the tail of a loop with `left` items to go. */
-static inline __mmask8 st_live8(long left) { return left >= 8 ? 0xff : (__mmask8)((1u << left) - 1); }
 #else
 #define ST_HAVE_AVX512 0
 #define ST_HAVE_AVX2 0
