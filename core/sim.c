@@ -138,21 +138,23 @@ ST_CLONES static int any_detach(const uint8_t *restrict att, const double *restr
     return any;
 }
 
+/* One cell's x and y into [0, w) and [0, d). */
+static inline void wrap_cell(double *r, double w, double d) {
+    if (r[0] < 0 || r[0] >= w) {
+        r[0] -= w * floor(r[0] / w);
+        if (r[0] >= w) r[0] = 0; /* -tiny + w rounds to w */
+    }
+    if (r[1] < 0 || r[1] >= d) {
+        r[1] -= d * floor(r[1] / d);
+        if (r[1] >= d) r[1] = 0;
+    }
+}
+
 void st_sim_wrap(st_sim *s, double *pos) {
     const double w = s->P->width, d = s->P->depth;
     const int n = s->n;
     if (!any_outside(pos, n, w, d)) return; /* the common case: nothing to wrap */
-    for (int i = 0; i < n; i++) {
-        double *r = pos + 3 * i;
-        if (r[0] < 0 || r[0] >= w) {
-            r[0] -= w * floor(r[0] / w);
-            if (r[0] >= w) r[0] = 0; /* -tiny + w rounds to w */
-        }
-        if (r[1] < 0 || r[1] >= d) {
-            r[1] -= d * floor(r[1] / d);
-            if (r[1] >= d) r[1] = 0;
-        }
-    }
+    for (int i = 0; i < n; i++) wrap_cell(pos + 3 * i, w, d);
 }
 
 static void ck_free(st_checkpoint *c);
@@ -468,16 +470,20 @@ static int detach(st_sim *s) {
     return 0;
 }
 
-/* After a step, one pass over the cells: the membrane projection (with the
- * jiggle, the random draws in cell order), the pin of proliferative cells to
- * their old heights, the ages. Per cell in that order, as three passes one
- * after the other would (each touches only its own cell). */
+/* After a step, one pass over the cells: the periodic wrap (st_sim_wrap),
+ * the membrane projection (with the jiggle, the random draws in cell order),
+ * the pin of proliferative cells to their old heights, the ages. Per cell in
+ * that order, as four passes one after the other would (each touches only
+ * its own cell; on a large tissue a pass of its own streamed the positions
+ * from DRAM once more, and some cell crosses the boundary in nearly every
+ * step). */
 static void commit_cells(st_sim *s, const double *old, double dt) {
     const st_params *p = s->P;
     const int mem = p->has_membrane, pin = p->pin_prolif;
-    const double jig = p->jiggle;
+    const double jig = p->jiggle, w = p->width, d = p->depth;
     for (int i = 0; i < s->n; i++) {
         double *r = s->pos + 3 * i;
+        wrap_cell(r, w, d);
         if (mem && r[2] <= 0) {
             if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
             s->attached[i] = 1;
@@ -575,7 +581,6 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     double *old = s->pos;
     s->pos = s->pnew;
     s->pnew = old;
-    st_sim_wrap(s, s->pos);
     commit_cells(s, old, dt);
     for (int k = 0; k < s->nreleased; k++)
         if (st_stats_record_height(s, s->pos[3 * s->released[k] + 2]))
