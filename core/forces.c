@@ -640,11 +640,9 @@ ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, _
  * packed masked off (a row of fewer than four: the dead lanes read cell i;
  * 0.98-0.99 of the kernel's time on the fill, against a tail of its own
  * everywhere); the same operations as pack_scalar lane by lane, so the same
- * list. Writes up to 4 lanes beyond the list's end. Also the packing
- * where the CPU has AVX-512: there, on Zen 5, an AVX-512 version by
- * compress (8 lanes, r_j first copied into columns, or loaded as here)
- * took 1.05-1.12x the fill's time and 1.09x base100's (docs/performance.md,
- * fifteenth pass), so it was removed. */
+ * list. Writes up to 4 lanes beyond the list's end. Also the packing on
+ * AVX-512 CPUs (compresses made it slower on Zen 5: docs/performance.md,
+ * fifteenth pass). */
 ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
                               plist *L) {
