@@ -129,7 +129,8 @@ extern const char *const st_sample_names[ST_NSAMPLE_FIELDS];
 
 #define ST_NL_BLOCK 32     /* rows per block of the force kernel */
 #define ST_NL_KCOLS 7      /* doubles per candidate slot in the kernel scratch (forces.c: the packed list of
-                              r_j - r_i and j, 4 columns; r_j, 3 columns); one per thread when threaded */
+                              r_j - r_i and j, 4 columns; the law's rows, variables and slow lanes, 3 columns);
+                              one per thread when threaded */
 #define ST_SER_BLOCK 16    /* rows per block of the serial force kernel */
 #ifndef ST_NL_SKIN
 #define ST_NL_SKIN 0.3     /* default skin, CD (docs/performance.md) */

@@ -681,7 +681,7 @@ static long build_rows(const rows_job *jb, int i0, int i1, int **buf, long *cap,
         if (!sorted || ne) len = sort_row(*buf, start[i], len);
         nl->stop[i] = (int)len;
         if (block_tail(i, jb->n)) { /* room for the repair, shared by the block's rows (row_merge) */
-            for (int q = 0; q < ST_NL_TAIL; q++) (*buf)[len++] = i; /* (a cell: a reader of free room stays in bounds) */
+            for (int q = 0; q < ST_NL_TAIL; q++) (*buf)[len++] = i; /* (a cell: test_perf_equiv's list_not_cells) */
         }
         nl->lim[i] = (int)len;
     }

@@ -708,10 +708,11 @@ static void list_at_last_rhs(const st_sim *s, long *need, long *missing, long *s
 }
 
 /* Entries of the whole list array, free room and garbage included, that
- * are not a cell: the kernel copies a block's rows as one run, the free room
- * between them included, so every entry it may read must be a cell index
- * (even for positions arrays of exactly n cells). 0 while the list is not
- * valid for these cells. */
+ * are not a cell. No kernel reads beyond a row's end since the AVX-512
+ * packing (which copied a block's rows as one run, free room included) was
+ * removed; the list keeps every entry a cell index anyway, so that a reader
+ * of free room (a masked tail, a run copy) stays within a positions array
+ * of exactly n cells. 0 while the list is not valid for these cells. */
 static long list_not_cells(const st_sim *s) {
     const st_nlist *nl = &s->nl;
     long bad = 0;
