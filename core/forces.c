@@ -314,6 +314,7 @@ typedef struct {
     double w, d, cut2, k, lfloor, alpha, gamma, c, ec;
     int rep, adh, paper;
     const st_law_table *tab; /* NULL: the formulas */
+    double fx0, fx1, fy0, fy1; /* rows whose cell lies in [fx0, fx1) x [fy0, fy1) need no minimum image (far_window) */
 } lawp;
 
 typedef struct { long npairs, clamps, zero; } lawc;
@@ -622,17 +623,61 @@ ST_AVX2 static inline void put4(pcols L, long q, int mk, __m256d x, __m256d y, _
 }
 
 /* Four candidates of row i: r_j (rx, ry, rz) and j, the lanes not in
- * `live` ignored; appended to L as pack_scalar does. */
-ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, __m128i j, __m256d xi, __m256d yi,
-                                 __m256d zi, __m128i sj, __m256d w, __m256d iw, __m256d d, __m256d id, __m256d cut2,
-                                 pcols L, long *na) {
-    __m256d dx = st_min_image4(_mm256_sub_pd(rx, xi), w, iw), dy = st_min_image4(_mm256_sub_pd(ry, yi), d, id),
-            dz = _mm256_sub_pd(rz, zi);
+ * `live` ignored; appended to L as pack_scalar does. wrap = 0 (a row
+ * far_window clears) leaves out the minimum image's four operations per
+ * axis: there it takes no period off, and so gives dx - (+-0) = dx + 0. */
+__attribute__((always_inline)) ST_AVX2 static inline void pack4(int wrap, int live, __m256d rx, __m256d ry,
+                                                                __m256d rz, __m128i j, __m256d xi, __m256d yi,
+                                                                __m256d zi, __m128i sj, __m256d w, __m256d iw,
+                                                                __m256d d, __m256d id, __m256d cut2, pcols L,
+                                                                long *na) {
+    __m256d dx = _mm256_sub_pd(rx, xi), dy = _mm256_sub_pd(ry, yi), dz = _mm256_sub_pd(rz, zi);
+    if (wrap) {
+        dx = st_min_image4(dx, w, iw);
+        dy = st_min_image4(dy, d, id);
+    } else { /* (-0 becomes +0, as in the minimum image) */
+        dx = _mm256_add_pd(dx, _mm256_setzero_pd());
+        dy = _mm256_add_pd(dy, _mm256_setzero_pd());
+    }
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
     int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
     int ma = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, cut2, _CMP_LT_OQ));
     put4(L, *na, ma, dx, dy, dz, j);
     *na += __builtin_popcount(ma);
+}
+
+/* Row i of pack_avx2 (its e entries at row), appended at *pna; wrap: with
+ * the minimum image (0 only for a row that needs none: far_window). */
+__attribute__((always_inline)) ST_AVX2 static inline void pack_row(int wrap, const double *restrict pos,
+                                                                   const int *restrict row, long e, int i,
+                                                                   const int *restrict sib, __m256d w, __m256d iw,
+                                                                   __m256d d, __m256d id, __m256d cut2, pcols C,
+                                                                   long *pna) {
+    long na = *pna;
+    const __m256d xi = _mm256_set1_pd(pos[3 * i]), yi = _mm256_set1_pd(pos[3 * i + 1]),
+                  zi = _mm256_set1_pd(pos[3 * i + 2]);
+    const __m128i sj = _mm_set1_epi32(sib[i] > i ? sib[i] : -1);
+    __m256d x, y, z;
+    long k = 0;
+    for (; k + 4 <= e; k += 4) {
+        __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
+        st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
+        pack4(wrap, 15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, C, &na);
+    }
+    if (k < e && e >= 4) { /* the row's last four, those already packed masked off */
+        const int left = (int)(e - k);
+        k = e - 4;
+        st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
+        pack4(wrap, (0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
+              iw, d, id, cut2, C, &na);
+    } else if (k < e) { /* a row of fewer than four */
+        const int left = (int)(e - k);
+        int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
+        st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
+        pack4(wrap, (1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, cut2,
+              C, &na);
+    }
+    *pna = na;
 }
 
 /* A with AVX2: 4 candidates of a row at a time, r_j loaded straight from
@@ -642,7 +687,9 @@ ST_AVX2 static inline void pack4(int live, __m256d rx, __m256d ry, __m256d rz, _
  * everywhere); the same operations as pack_scalar lane by lane, so the same
  * list. Writes up to 4 lanes beyond the list's end. Also the packing on
  * AVX-512 CPUs (compresses made it slower on Zen 5: docs/performance.md,
- * fifteenth pass). */
+ * fifteenth pass). The rows of cells at least the cut-off from the x and y
+ * faces (far_window: most rows of a large tissue) go without the minimum
+ * image (sixteenth pass). */
 ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
                               plist *L) {
@@ -653,31 +700,11 @@ ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict st
     long na = 0;
     rb[0] = 0;
     for (int i = i0; i < i1; i++) {
-        const __m256d xi = _mm256_set1_pd(pos[3 * i]), yi = _mm256_set1_pd(pos[3 * i + 1]),
-                      zi = _mm256_set1_pd(pos[3 * i + 2]);
-        const __m128i sj = _mm_set1_epi32(sib[i] > i ? sib[i] : -1);
-        const int *restrict row = nbr + start[i];
-        const long e = stop[i] - start[i];
-        __m256d x, y, z;
-        long k = 0;
-        for (; k + 4 <= e; k += 4) {
-            __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
-            st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
-            pack4(15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, C, &na);
-        }
-        if (k < e && e >= 4) { /* the row's last four, those already packed masked off */
-            const int left = (int)(e - k);
-            k = e - 4;
-            st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
-            pack4((0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
-                  iw, d, id, cut2, C, &na);
-        } else if (k < e) { /* a row of fewer than four */
-            const int left = (int)(e - k);
-            int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
-            st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
-            pack4((1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, cut2,
-                  C, &na);
-        }
+        const double xs = pos[3 * i], ys = pos[3 * i + 1];
+        if ((xs >= P->fx0) & (xs < P->fx1) & (ys >= P->fy0) & (ys < P->fy1)) /* far from the x and y faces */
+            pack_row(0, pos, nbr + start[i], stop[i] - start[i], i, sib, w, iw, d, id, cut2, C, &na);
+        else
+            pack_row(1, pos, nbr + start[i], stop[i] - start[i], i, sib, w, iw, d, id, cut2, C, &na);
         rb[i - i0 + 1] = (int)na;
     }
 }
@@ -758,13 +785,26 @@ ST_CLONES static int any_pair_from(const int *restrict sib, int i0, int m) {
 }
 
 static lawp lawp_of(const pctx *c, double cut2) {
-    lawp P = {c->w, c->d, cut2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab};
+    lawp P = {c->w, c->d, cut2, c->k, c->lfloor, c->alpha, c->gamma, c->c, c->ec, c->rep, c->adh, c->paper, c->tab,
+              INFINITY, -INFINITY, INFINITY, -INFINITY};
     return P;
+}
+
+/* The rows that need no minimum image: with every position inside the box,
+ * a cell at least the cut-off (and a margin) from both x and both y faces
+ * has every cell within the cut-off on its own side, so r_j - r_i takes no
+ * period off for them, and for a pair beyond the cut-off neither form is
+ * within it. */
+static void far_window(lawp *P, const double *pos, int n) {
+    const double c = sqrt(P->cut2) + 1e-9 * (1 + P->w + P->d);
+    if (!(P->w > 2 * c && P->d > 2 * c) || st_any_outside(pos, n, P->w, P->d)) return;
+    P->fx0 = c, P->fx1 = P->w - c, P->fy0 = c, P->fy1 = P->d - c;
 }
 
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     const int n = s->n;
     lawp P = lawp_of(c, c->adh ? c->rc2 : 1.0);
+    far_window(&P, pos, n);
     lawc C = {0, 0, 0};
     rows_blocks(s, pos, f, 0, &P, 0, n, s->nl.kbuf, s->nl.kcap, &C);
     /* Dividing pairs, with their rest length, after everything else; pair()
@@ -947,6 +987,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     job.pos = pos;
     job.f = f;
     job.P = lawp_of(c, c->adh ? c->rc2 : 1.0);
+    far_window(&job.P, pos, n);
     job.n = n;
     st_pool_run(s, threads, job.nch, par_pass1, &job);
     st_pool_run(s, threads, job.nch, par_pass2, &job);

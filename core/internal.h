@@ -501,6 +501,7 @@ static inline int st_scan_chunk(const st_sim *s) { return s->scan_chunk > 0 ? s-
 /* sim.c */
 int st_next_daughter(const st_sim *s, int i0); /* the first daughter of a dividing pair (sib >= 0, type 1) from slot i0 on, or n */
 int st_any_set(const uint8_t *a, int n);                          /* any of the n bytes set? (vectorised) */
+int st_any_outside(const double *pos, int n, double w, double d); /* any x outside [0, w) or y outside [0, d)? */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */
 st_status st_sim_step_one(st_sim *s, st_error *err);

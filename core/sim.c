@@ -45,7 +45,7 @@ void st_sim_derive(st_sim *s) {
 /* The per-step passes' common cases, each one vectorised pass (ST_CLONES:
  * at the CPU's vector width); each returns whether the exact, scalar pass
  * has anything to do. */
-ST_CLONES static int any_outside(const double *restrict pos, int n, double w, double d) {
+ST_CLONES int st_any_outside(const double *restrict pos, int n, double w, double d) {
     int out = 0;
     for (int i = 0; i < n; i++) out |= (pos[3 * i] < 0) | (pos[3 * i] >= w) | (pos[3 * i + 1] < 0) | (pos[3 * i + 1] >= d);
     return out;
@@ -153,7 +153,7 @@ static inline void wrap_cell(double *r, double w, double d) {
 void st_sim_wrap(st_sim *s, double *pos) {
     const double w = s->P->width, d = s->P->depth;
     const int n = s->n;
-    if (!any_outside(pos, n, w, d)) return; /* the common case: nothing to wrap */
+    if (!st_any_outside(pos, n, w, d)) return; /* the common case: nothing to wrap */
     for (int i = 0; i < n; i++) wrap_cell(pos + 3 * i, w, d);
 }
 

@@ -237,6 +237,27 @@ static void check_equivalence(st_sim *s, const char *what) {
     opt_pairs(s, pos, G);
     CHECK(s->nl.builds == builds + 1 && same_bits(F, G, 3 * n),
           "%s: positions beyond skin/2 of the build trigger a rebuild; same bits", what);
+    /* 4b. Positions outside the box (a third of the cells one period off in
+     * x or y, as an integrator's trial positions may be): the minimum image
+     * is taken wherever it is needed (the packing leaves it out only for
+     * rows far from the faces, and only while every cell is inside). The
+     * near-coincident cells of dense_packing (slots below 44) stay: there
+     * the period's round-off turns the pair's direction. */
+    {
+        const double W = s->P->width, D = s->P->depth;
+        for (int i = 0; i < n; i++) {
+            memcpy(trial + 3 * i, pos + 3 * i, 3 * sizeof(double));
+            if (i >= 44 && i % 3 == 0) trial[3 * i] += i % 2 ? W : -W;
+            if (i >= 44 && i % 3 == 1) trial[3 * i + 1] += i % 2 ? D : -D;
+        }
+        opt_pairs(s, trial, G);
+        long np1 = s->npairs;
+        opt_pairs(s, pos, F); /* (the list back at pos: F as before) */
+        CHECK(rel_err(s, G, F, M) <= 1e-12 && np1 == np,
+              "%s: a third of the cells a period outside the box: the same forces to round-off (%.2g), the same %ld "
+              "pairs",
+              what, rel_err(s, G, F, M), np1);
+    }
 
     /* 5. The locality sort permutes cells without changing any force (beyond
      * the summation order) and keeps the dividing pairs. */
