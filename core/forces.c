@@ -14,6 +14,10 @@
 #include "simd.h"
 
 #define ALWAYS_INLINE static inline __attribute__((always_inline))
+/* The kernel's three hot functions start on a cache line, so that where
+ * their loops fall within lines does not move with unrelated code (on Zen 5
+ * that moved the fill's time by 2-4 %: docs/performance.md, sixteenth pass). */
+#define ST_HOT __attribute__((aligned(64)))
 
 double st_adhesion_f(double b, double gamma) {
     double c = sqrt(1.0 / (2.0 * gamma));
@@ -481,7 +485,7 @@ ST_AVX2 static inline void law_row4(double *restrict X, double *restrict Y, doub
  * column and written after the second; a block with more of them than fit
  * there (an extremely dense tissue) takes the portable law. The tail:
  * law_pair. */
-ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
+ST_HOT ST_AVX2 static void law_table_avx2(long m, double *restrict X, double *restrict Y, double *restrict Z,
                                    const st_law_table *restrict t, lawc *C, double *restrict S, long K) {
     const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0), zero = _mm256_setzero_pd(),
                   vlo = _mm256_set1_pd(t->vlo), iw = _mm256_set1_pd(t->iw), lim = _mm256_set1_pd(t->nr + t->na - 1),
@@ -690,7 +694,7 @@ __attribute__((always_inline)) ST_AVX2 static inline void pack_row(int wrap, con
  * fifteenth pass). The rows of cells at least the cut-off from the x and y
  * faces (far_window: most rows of a large tissue) go without the minimum
  * image (sixteenth pass). */
-ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
+ST_HOT ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
                               plist *L) {
     const __m256d w = _mm256_set1_pd(P->w), d = _mm256_set1_pd(P->d), iw = _mm256_set1_pd(1.0 / P->w),
@@ -760,7 +764,7 @@ static plist plist_at(double *buf, long K, int *rb) {
 /* The kernel's blocks over rows r0 .. r1 - 1, into f (cell c at f + 3 (c -
  * off)), with the scratch W (ST_NL_KCOLS x K doubles); adds to the counts.
  * The serial kernel and every chunk of the threaded one. */
-static void rows_blocks(const st_sim *s, const double *restrict pos, double *restrict f, int off, const lawp *P,
+ST_HOT static void rows_blocks(const st_sim *s, const double *restrict pos, double *restrict f, int off, const lawp *P,
                         int r0, int r1, double *W, long K, lawc *C) {
     if (!pack) pack = pack_pick(); /* the same function every time: a benign race */
     const st_nlist *nl = &s->nl;
