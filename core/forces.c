@@ -627,16 +627,17 @@ ST_AVX2 static inline void put4(pcols L, long q, int mk, __m256d x, __m256d y, _
 }
 
 /* Four candidates of row i: r_j (rx, ry, rz) and j, the lanes not in
- * `live` ignored; appended to L as pack_scalar does. wrap = 0 (a row
- * far_window clears) leaves out the minimum image's four operations per
- * axis: there it takes no period off, and so gives dx - (+-0) = dx + 0. */
-__attribute__((always_inline)) ST_AVX2 static inline void pack4(int wrap, int live, __m256d rx, __m256d ry,
+ * `live` ignored; appended to L as pack_scalar does. gen = 0 (a row whose
+ * cell far_window clears and that has no dividing partner after it) leaves
+ * out the minimum image's four operations per axis (there it takes no
+ * period off, and so gives dx - (+-0) = dx + 0) and the partner's test. */
+__attribute__((always_inline)) ST_AVX2 static inline void pack4(int gen, int live, __m256d rx, __m256d ry,
                                                                 __m256d rz, __m128i j, __m256d xi, __m256d yi,
                                                                 __m256d zi, __m128i sj, __m256d w, __m256d iw,
                                                                 __m256d d, __m256d id, __m256d cut2, pcols L,
                                                                 long *na) {
     __m256d dx = _mm256_sub_pd(rx, xi), dy = _mm256_sub_pd(ry, yi), dz = _mm256_sub_pd(rz, zi);
-    if (wrap) {
+    if (gen) {
         dx = st_min_image4(dx, w, iw);
         dy = st_min_image4(dy, d, id);
     } else { /* (-0 becomes +0, as in the minimum image) */
@@ -644,15 +645,15 @@ __attribute__((always_inline)) ST_AVX2 static inline void pack4(int wrap, int li
         dy = _mm256_add_pd(dy, _mm256_setzero_pd());
     }
     __m256d d2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
-    int ok = live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj)));
+    int ok = gen ? live & ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(j, sj))) : live;
     int ma = ok & _mm256_movemask_pd(_mm256_cmp_pd(d2, cut2, _CMP_LT_OQ));
     put4(L, *na, ma, dx, dy, dz, j);
     *na += __builtin_popcount(ma);
 }
 
-/* Row i of pack_avx2 (its e entries at row), appended at *pna; wrap: with
- * the minimum image (0 only for a row that needs none: far_window). */
-__attribute__((always_inline)) ST_AVX2 static inline void pack_row(int wrap, const double *restrict pos,
+/* Row i of pack_avx2 (its e entries at row), appended at *pna; gen as in
+ * pack4. */
+__attribute__((always_inline)) ST_AVX2 static inline void pack_row(int gen, const double *restrict pos,
                                                                    const int *restrict row, long e, int i,
                                                                    const int *restrict sib, __m256d w, __m256d iw,
                                                                    __m256d d, __m256d id, __m256d cut2, pcols C,
@@ -666,19 +667,19 @@ __attribute__((always_inline)) ST_AVX2 static inline void pack_row(int wrap, con
     for (; k + 4 <= e; k += 4) {
         __m128i j = _mm_loadu_si128((const __m128i *)(row + k));
         st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
-        pack4(wrap, 15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, C, &na);
+        pack4(gen, 15, x, y, z, j, xi, yi, zi, sj, w, iw, d, id, cut2, C, &na);
     }
     if (k < e && e >= 4) { /* the row's last four, those already packed masked off */
         const int left = (int)(e - k);
         k = e - 4;
         st_load_rj4(pos, row[k], row[k + 1], row[k + 2], row[k + 3], &x, &y, &z);
-        pack4(wrap, (0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
+        pack4(gen, (0xF << (4 - left)) & 0xF, x, y, z, _mm_loadu_si128((const __m128i *)(row + k)), xi, yi, zi, sj, w,
               iw, d, id, cut2, C, &na);
     } else if (k < e) { /* a row of fewer than four */
         const int left = (int)(e - k);
         int q[4] = {row[k], left > 1 ? row[k + 1] : i, left > 2 ? row[k + 2] : i, i};
         st_load_rj4(pos, q[0], q[1], q[2], q[3], &x, &y, &z);
-        pack4(wrap, (1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, cut2,
+        pack4(gen, (1 << left) - 1, x, y, z, _mm_loadu_si128((const __m128i *)q), xi, yi, zi, sj, w, iw, d, id, cut2,
               C, &na);
     }
     *pna = na;
@@ -692,8 +693,9 @@ __attribute__((always_inline)) ST_AVX2 static inline void pack_row(int wrap, con
  * list. Writes up to 4 lanes beyond the list's end. Also the packing on
  * AVX-512 CPUs (compresses made it slower on Zen 5: docs/performance.md,
  * fifteenth pass). The rows of cells at least the cut-off from the x and y
- * faces (far_window: most rows of a large tissue) go without the minimum
- * image (sixteenth pass). */
+ * faces (far_window: most rows of a large tissue) and without a dividing
+ * partner go without the minimum image and the partner's test (sixteenth
+ * pass). */
 ST_HOT ST_AVX2 static void pack_avx2(const double *restrict pos, const int *restrict start, const int *restrict stop,
                               const int *restrict nbr, const int *restrict sib, int i0, int i1, const lawp *restrict P,
                               plist *L) {
@@ -705,7 +707,7 @@ ST_HOT ST_AVX2 static void pack_avx2(const double *restrict pos, const int *rest
     rb[0] = 0;
     for (int i = i0; i < i1; i++) {
         const double xs = pos[3 * i], ys = pos[3 * i + 1];
-        if ((xs >= P->fx0) & (xs < P->fx1) & (ys >= P->fy0) & (ys < P->fy1)) /* far from the x and y faces */
+        if ((xs >= P->fx0) & (xs < P->fx1) & (ys >= P->fy0) & (ys < P->fy1) & (sib[i] <= i)) /* see pack4 */
             pack_row(0, pos, nbr + start[i], stop[i] - start[i], i, sib, w, iw, d, id, cut2, C, &na);
         else
             pack_row(1, pos, nbr + start[i], stop[i] - start[i], i, sib, w, iw, d, id, cut2, C, &na);
