@@ -122,6 +122,9 @@ int main(int argc, char **argv) {
     }
     st_rhs(a, a->pos, fa); /* the lists, valid at these positions from now on */
     st_rhs(b, b->pos, fb);
+    /* Inside the box: the far rows go without the minimum image, as in the step. */
+    const int ina = !st_any_outside(a->pos, a->n, a->P->width, a->P->depth),
+              inb = !st_any_outside(b->pos, b->n, b->P->width, b->P->depth);
     static int run[MAXRUN][2];
     int nrun = 0, nwin = 0;
     for (int i = 0; i < b->n && nrun < MAXRUN; i++) {
@@ -136,7 +139,7 @@ int main(int argc, char **argv) {
     const st_nlist *nl = &a->nl;
     for (int q = 0; q < rounds; q++) {
         double t0 = now();
-        for (int k = 0; k < REPS; k++) pairs[WARM] = st_pairs_rows(a, a->pos, fa, 0, a->n);
+        for (int k = 0; k < REPS; k++) pairs[WARM] = st_pairs_rows(a, a->pos, fa, 0, a->n, ina);
         t[WARM][q] = (now() - t0) / REPS;
         for (int m = L2COLD; m <= COLD_F; m++) {
             double tc = 0;
@@ -153,7 +156,7 @@ int main(int argc, char **argv) {
                 else if (m == COLD_F)
                     touch(fa, 24L * a->n);
                 t0 = now();
-                pairs[m] = st_pairs_rows(a, a->pos, fa, 0, a->n);
+                pairs[m] = st_pairs_rows(a, a->pos, fa, 0, a->n, ina);
                 tc += now() - t0;
             }
             t[m][q] = tc / COLD;
@@ -161,11 +164,11 @@ int main(int argc, char **argv) {
         t0 = now();
         for (int k = 0; k < REPS; k++) {
             pairs[WINDOW] = 0;
-            for (int r = 0; r < nrun; r++) pairs[WINDOW] += st_pairs_rows(b, b->pos, fb, run[r][0], run[r][1]);
+            for (int r = 0; r < nrun; r++) pairs[WINDOW] += st_pairs_rows(b, b->pos, fb, run[r][0], run[r][1], inb);
         }
         t[WINDOW][q] = (now() - t0) / REPS;
         t0 = now();
-        for (int k = 0; k < REPS; k++) pairs[ROWS] = st_pairs_rows(b, b->pos, fb, c0, c1);
+        for (int k = 0; k < REPS; k++) pairs[ROWS] = st_pairs_rows(b, b->pos, fb, c0, c1, inb);
         t[ROWS][q] = (now() - t0) / REPS;
         for (int m = ROWS4; m <= ROWS16; m++) {
             const int kr = m == ROWS4 ? 4 : 16;
@@ -174,13 +177,13 @@ int main(int argc, char **argv) {
                 pairs[m] = 0;
                 for (int r = 0; r < kr; r++) {
                     const int s0 = b->n / 8 + r * (c1 - c0);
-                    pairs[m] += st_pairs_rows(b, b->pos, fb, s0, s0 + (c1 - c0));
+                    pairs[m] += st_pairs_rows(b, b->pos, fb, s0, s0 + (c1 - c0), inb);
                 }
             }
             t[m][q] = (now() - t0) / (REPS / kr);
         }
         t0 = now();
-        for (int k = 0; k < 2; k++) pairs[BIG] = st_pairs_rows(b, b->pos, fb, 0, b->n);
+        for (int k = 0; k < 2; k++) pairs[BIG] = st_pairs_rows(b, b->pos, fb, 0, b->n, inb);
         t[BIG][q] = (now() - t0) / 2;
     }
     for (int f = 0; f < NF; f++)

@@ -796,21 +796,22 @@ static lawp lawp_of(const pctx *c, double cut2) {
     return P;
 }
 
-/* The rows that need no minimum image: with every position inside the box,
+/* The rows that need no minimum image (inside: every position is inside the
+ * box, st_any_outside): with every position inside the box,
  * a cell at least the cut-off (and a margin) from both x and both y faces
  * has every cell within the cut-off on its own side, so r_j - r_i takes no
  * period off for them, and for a pair beyond the cut-off neither form is
  * within it. */
-static void far_window(lawp *P, const double *pos, int n) {
+static void far_window(lawp *P, int inside) {
     const double c = sqrt(P->cut2) + 1e-9 * (1 + P->w + P->d);
-    if (!(P->w > 2 * c && P->d > 2 * c) || st_any_outside(pos, n, P->w, P->d)) return;
+    if (!inside || !(P->w > 2 * c && P->d > 2 * c)) return;
     P->fx0 = c, P->fx1 = P->w - c, P->fy0 = c, P->fy1 = P->d - c;
 }
 
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     const int n = s->n;
     lawp P = lawp_of(c, c->adh ? c->rc2 : 1.0);
-    far_window(&P, pos, n);
+    far_window(&P, !st_any_outside(pos, n, c->w, c->d));
     lawc C = {0, 0, 0};
     rows_blocks(s, pos, f, 0, &P, 0, n, s->nl.kbuf, s->nl.kcap, &C);
     /* Dividing pairs, with their rest length, after everything else; pair()
@@ -830,10 +831,11 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
 /* For bench/cache_probe.c: the serial kernel over rows r0 .. r1 - 1 alone,
  * added into f (dividing pairs left out); the Verlet list must be valid at
  * pos (st_rhs has just run there). Returns the pairs in range. */
-long st_pairs_rows(st_sim *s, const double *pos, double *f, int r0, int r1) {
+long st_pairs_rows(st_sim *s, const double *pos, double *f, int r0, int r1, int inside) {
     pctx c;
     ctx_init(s, &c);
     lawp P = lawp_of(&c, c.adh ? c.rc2 : 1.0);
+    far_window(&P, inside);
     lawc C = {0, 0, 0};
     rows_blocks(s, pos, f, 0, &P, r0, r1, s->nl.kbuf, s->nl.kcap, &C);
     return C.npairs;
@@ -993,7 +995,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     job.pos = pos;
     job.f = f;
     job.P = lawp_of(c, c->adh ? c->rc2 : 1.0);
-    far_window(&job.P, pos, n);
+    far_window(&job.P, !st_any_outside(pos, n, c->w, c->d));
     job.n = n;
     st_pool_run(s, threads, job.nch, par_pass1, &job);
     st_pool_run(s, threads, job.nch, par_pass2, &job);

@@ -434,9 +434,11 @@ size_t st_nlist_memory(const st_nlist *nl);
  * cells' types, ages, pairs and attachments as they are. */
 void st_rhs(st_sim *s, const double *pos, double *vel);
 /* The serial pair kernel over rows r0 .. r1 - 1 alone, added into f (no
- * dividing pairs); the list valid at pos; returns the pairs in range. For
+ * dividing pairs); the list valid at pos; returns the pairs in range.
+ * inside: every position is inside the box (!st_any_outside), so the rows
+ * far from the faces go without the minimum image, as in the step. For
  * bench/cache_probe.c. */
-long st_pairs_rows(st_sim *s, const double *pos, double *f, int r0, int r1);
+long st_pairs_rows(st_sim *s, const double *pos, double *f, int r0, int r1, int inside);
 /* Gershgorin bound of the force Jacobian at pos (1/h). */
 double st_lambda_max(st_sim *s, const double *pos);
 /* The adhesion law f(b) of MODEL.md. */

@@ -212,8 +212,9 @@ static void check_equivalence(st_sim *s, const char *what) {
         for (int i = 0; i < n; i++) ndiv += s->sib[i] > i;
         memset(G, 0, sizeof(double) * 3 * (size_t)n);
         memset(R, 0, sizeof(double) * 3 * (size_t)n);
-        long whole = st_pairs_rows(s, pos, G, 0, n);
-        long parts = st_pairs_rows(s, pos, R, 0, k) + st_pairs_rows(s, pos, R, k, n);
+        const int in = !st_any_outside(pos, n, s->P->width, s->P->depth);
+        long whole = st_pairs_rows(s, pos, G, 0, n, in);
+        long parts = st_pairs_rows(s, pos, R, 0, k, in) + st_pairs_rows(s, pos, R, k, n, in);
         CHECK(same_bits(G, R, 3 * n) && whole == parts && whole <= all && whole >= all - ndiv && whole > 5 * n,
               "%s: the kernel over rows 0..%d and %d..%d: the bits and the %ld pairs of all rows (%ld with %d "
               "dividing)",
