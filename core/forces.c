@@ -796,12 +796,11 @@ static lawp lawp_of(const pctx *c, double cut2) {
     return P;
 }
 
-/* The rows that need no minimum image (inside: every position is inside the
- * box, st_any_outside): with every position inside the box,
- * a cell at least the cut-off (and a margin) from both x and both y faces
- * has every cell within the cut-off on its own side, so r_j - r_i takes no
- * period off for them, and for a pair beyond the cut-off neither form is
- * within it. */
+/* The window of the rows that need no minimum image, set when inside
+ * (every position is inside the box: !st_any_outside). Then a cell at least
+ * the cut-off (and a margin) from both x and both y faces has every cell
+ * within the cut-off on its own side, so r_j - r_i takes no period off for
+ * it, and for a pair beyond the cut-off neither form is within it. */
 static void far_window(lawp *P, int inside) {
     const double c = sqrt(P->cut2) + 1e-9 * (1 + P->w + P->d);
     if (!inside || !(P->w > 2 * c && P->d > 2 * c)) return;
