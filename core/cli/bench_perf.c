@@ -18,7 +18,9 @@
  * into each tile with new unique ids; dividing pairs stay pairs within their
  * tile; the tiles' cell cycles are put out of phase (st_snapshot_tile), so a
  * base has events in every step, as a real large tissue does. The bases
- * continue under the fill's parameters (pinned), after 12 untimed warm-up
+ * continue under the fill's parameters (pinned) but without the statistics'
+ * samples (the fill keeps them: one every 6 h, ~1.5 % of its time), so
+ * every size times the step loop alone, after 12 untimed warm-up
  * steps (the neighbour list's first build, which has no history of the
  * cells' movement, and its rebuild 10 steps later that has), with the cells
  * in the locality sort's bin order, as after a base's first 256 steps.
@@ -123,6 +125,12 @@ static json_t *tile(json_t *snap, int k, double hours, int threads) {
     double t = json_number_value(json_object_get(out, "t"));
     json_object_set_new(scene, "hours", json_real(t + hours + 1));
     json_object_del(scene, "phases");
+    /* The step loop alone: no statistics samples (every 6 h by default; a
+     * sample costs O(n), the same per cell at any size, but a short run of a
+     * large base reaches none while a small base's long one takes several). */
+    json_t *st = json_object_get(scene, "stats");
+    if (!json_is_object(st)) json_object_set_new(scene, "stats", st = json_object());
+    json_object_set_new(st, "interval", json_real(1e6));
     return out;
 }
 
