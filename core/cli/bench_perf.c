@@ -19,7 +19,7 @@
  * tile; the tiles' cell cycles are put out of phase (st_snapshot_tile), so a
  * base has events in every step, as a real large tissue does. The bases
  * continue under the fill's parameters (pinned) but without the statistics'
- * samples (the fill keeps them: one every 6 h, ~1.5 % of its time), so
+ * samples (the fill keeps them: one every 6 h, 2.8 % of its time), so
  * every size times the step loop alone, after 12 untimed warm-up
  * steps (the neighbour list's first build, which has no history of the
  * cells' movement, and its rebuild 10 steps later that has), with the cells
