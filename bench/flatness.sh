@@ -11,10 +11,12 @@
 #   STRATUM=/tmp/x/stratum bench/flatness.sh   # a privately built binary
 set -eu
 cd "$(dirname "$0")/.."
-bin=${STRATUM:-build/stratum}
-[ -n "${STRATUM:-}" ] || make -s build/stratum
 runs=${1:-12}
 snap=${2:-}
+case "$runs" in '' | *[!0-9]* | 0) echo "bench/flatness.sh: RUNS must be a positive integer, got '$runs'" >&2; exit 2 ;; esac
+[ -z "$snap" ] || [ -r "$snap" ] || { echo "bench/flatness.sh: SNAPSHOT '$snap' is not a readable file" >&2; exit 2; }
+bin=${STRATUM:-build/stratum}
+[ -n "${STRATUM:-}" ] || make -s build/stratum
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 if [ -z "$snap" ]; then # the filled 10 x 10 tissue, once (the 21-day fill, ~7 s)
