@@ -13,7 +13,8 @@ set -eu
 cd "$(dirname "$0")/.."
 runs=${1:-12}
 snap=${2:-}
-case "$runs" in '' | *[!0-9]* | 0) echo "bench/flatness.sh: RUNS must be a positive integer, got '$runs'" >&2; exit 2 ;; esac
+case "$runs" in '' | *[!0-9]*) runs=0 ;; esac
+if [ "$((10#$runs))" -lt 1 ]; then echo "bench/flatness.sh: RUNS must be a positive integer, got '${1:-}'" >&2; exit 2; fi
 [ -z "$snap" ] || [ -r "$snap" ] || { echo "bench/flatness.sh: SNAPSHOT '$snap' is not a readable file" >&2; exit 2; }
 bin=${STRATUM:-build/stratum}
 [ -n "${STRATUM:-}" ] || make -s build/stratum
