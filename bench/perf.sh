@@ -7,12 +7,13 @@
 #   bench/perf.sh --quick         # the short version (100 h fill), for CI
 #   REPEATS=1 bench/perf.sh       # one run
 #   STRATUM=/tmp/x/stratum bench/perf.sh   # a privately built binary
+#   OUT=F bench/perf.sh ...       # the raw JSON into F instead (bench/flatness.sh)
 set -eu
 cd "$(dirname "$0")/.."
 bin=${STRATUM:-build/stratum}
 [ -n "${STRATUM:-}" ] || make -s build/stratum
 reps=${REPEATS:-3}
-out=bench/perf.json
+out=${OUT:-bench/perf.json}
 echo "[" > "$out"
 for r in $(seq "$reps"); do
   echo "bench/perf.sh: run $r of $reps" >&2
