@@ -347,7 +347,7 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
                     rc = st_error_set(err, ST_ERR_INVALID, f, "'%s': a phase cannot change %s", f, k);
                     break;
                 }
-                if (st_scene_set(base, k, v, &e2)) {
+                if (st_scene_override(base, k, v, &e2)) {
                     rc = st_error_set(err, ST_ERR_INVALID, f, "'%s': %s", f, e2.message);
                     break;
                 }
@@ -385,6 +385,18 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
 }
 
 /* ----- set overrides ------------------------------------------------------- */
+
+st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_error *err) {
+    if (path && *path) { /* a path the table does not know is named whole, not by its first unknown segment */
+        char top[64];
+        size_t k = strcspn(path, ".");
+        snprintf(top, sizeof top, "%.*s", (int)(k < sizeof top ? k : sizeof top - 1), path);
+        int special = 0;
+        for (int i = 0; SPECIAL[i]; i++) special |= strcmp(SPECIAL[i], top) == 0;
+        if (!special && !find(path)) return st_error_set(err, ST_ERR_INVALID, path, "unknown field '%s'", path);
+    }
+    return st_scene_set(scene, path, value, err);
+}
 
 st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error *err) {
     if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be an object");
@@ -425,7 +437,7 @@ st_status st_scene_set_arg(json_t *scene, const char *a, st_error *err) {
     json_error_t je;
     json_t *v = json_loads(eq + 1, JSON_DECODE_ANY, &je);
     if (!v) v = json_string(eq + 1);
-    st_status rc = st_scene_set(scene, path, v, err);
+    st_status rc = st_scene_override(scene, path, v, err);
     json_decref(v);
     return rc;
 }

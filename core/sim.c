@@ -622,7 +622,7 @@ st_status st_sim_set(st_sim *s, json_t *overrides, st_error *err) {
             json_decref(sc);
             return st_error_set(err, ST_ERR_INVALID, k, "'%s' cannot change in a live simulation", k);
         }
-        if (st_scene_set(sc, k, v, err)) {
+        if (st_scene_override(sc, k, v, err)) {
             json_decref(sc);
             return err ? err->code : ST_ERR_INVALID;
         }

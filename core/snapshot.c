@@ -104,6 +104,11 @@ json_t *st_sim_snapshot(const st_sim *s) {
 
 /* ----- restore ------------------------------------------------------------- */
 
+static int cmp_ll(const void *a, const void *b) {
+    long long x = *(const long long *)a, y = *(const long long *)b;
+    return (x > y) - (x < y);
+}
+
 static st_status bad(st_error *err, const char *field, const char *what) {
     return st_error_set(err, ST_ERR_INVALID, field, "snapshot: '%s' %s", field, what);
 }
@@ -187,12 +192,47 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         bad(err, "cells", "has columns of different lengths");
         goto fail;
     }
+    /* Every column checked, not coerced: a tampered value is named, not run. */
     for (int i = 0; i < n; i++) {
-        s->id[i] = json_integer_value(json_array_get(ids, (size_t)i));
-        s->type[i] = json_integer_value(json_array_get(type, (size_t)i)) ? 1 : 0;
-        s->attached[i] = json_integer_value(json_array_get(att, (size_t)i)) ? 1 : 0;
-        json_int_t j = json_integer_value(json_array_get(sib, (size_t)i));
-        s->sib[i] = (j >= 0 && j < n && j != i) ? (int)j : -1;
+        json_t *vi = json_array_get(ids, (size_t)i), *vt = json_array_get(type, (size_t)i),
+               *va = json_array_get(att, (size_t)i), *vs = json_array_get(sib, (size_t)i);
+        if (!json_is_integer(vi) || json_integer_value(vi) < 0) {
+            bad(err, "cells.id", "holds a value that is not a non-negative integer");
+            goto fail;
+        }
+        if (!json_is_integer(vt) || (json_integer_value(vt) != 0 && json_integer_value(vt) != 1)) {
+            bad(err, "cells.type", "holds a value that is not 0 (proliferative) or 1 (differentiated)");
+            goto fail;
+        }
+        if (!(json_is_boolean(va) || (json_is_integer(va) && (json_integer_value(va) == 0 || json_integer_value(va) == 1)))) {
+            bad(err, "cells.attached", "holds a value that is not 0 or 1");
+            goto fail;
+        }
+        json_int_t j = json_integer_value(vs);
+        if (!json_is_integer(vs) || j < -1 || j >= n || j == i) {
+            bad(err, "cells.sibling_index", "holds a value that is not -1 or another cell's index");
+            goto fail;
+        }
+        s->id[i] = json_integer_value(vi);
+        s->type[i] = json_integer_value(vt) ? 1 : 0;
+        s->attached[i] = json_is_boolean(va) ? json_is_true(va) : json_integer_value(va) ? 1 : 0;
+        s->sib[i] = (int)j;
+    }
+    if (n > 1) { /* unique ids: a sorted copy (the velocities' scratch is not read yet) */
+        long long *idc = malloc(sizeof(long long) * (size_t)n);
+        if (!idc) {
+            st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+            goto fail;
+        }
+        memcpy(idc, s->id, sizeof(long long) * (size_t)n);
+        qsort(idc, (size_t)n, sizeof *idc, cmp_ll);
+        int dup = 0;
+        for (int i = 1; i < n && !dup; i++) dup = idc[i] == idc[i - 1];
+        free(idc);
+        if (dup) {
+            bad(err, "cells.id", "holds the same id twice");
+            goto fail;
+        }
     }
     for (int i = 0; i < n; i++)
         if (s->sib[i] >= 0 && s->sib[s->sib[i]] != i) {
@@ -212,6 +252,30 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     if (!isfinite(s->t) || s->t < 0) {
         bad(err, "t", "must be a non-negative number");
         goto fail;
+    }
+    if (!json_is_integer(json_object_get(snap, "steps")) || s->steps < 0) {
+        bad(err, "steps", "must be a non-negative integer");
+        goto fail;
+    }
+    if (s->k_dt < 0) {
+        bad(err, "k_dt", "must be a non-negative integer");
+        goto fail;
+    }
+    {
+        long long maxid = -1;
+        for (int i = 0; i < n; i++)
+            if (s->id[i] > maxid) maxid = s->id[i];
+        if (!json_is_integer(json_object_get(snap, "next_id")) || s->next_id <= maxid) {
+            bad(err, "next_id", "must be an integer above every cell's id");
+            goto fail;
+        }
+    }
+    {
+        const char *rt = json_string_value(json_object_get(json_object_get(snap, "rng"), "type"));
+        if (!rt || strcmp(rt, gsl_rng_name(s->rng))) {
+            st_error_set(err, ST_ERR_INVALID, "rng.type", "snapshot: 'rng.type' must be \"%s\"", gsl_rng_name(s->rng));
+            goto fail;
+        }
     }
     if (!isfinite(s->integ_h)) s->integ_h = 0;
     json_t *rng = json_object_get(snap, "rng");

@@ -117,7 +117,7 @@ void sd_h_bench_create(sd_req *r) {
         return;
     }
     snprintf(b->id, sizeof b->id, "b%d", next_bench++);
-    b->created = sd_now();
+    b->created = sd_wall_now(); /* Unix time, as a job's */
     b->scene = resolved;
     b->options = opts;
     pthread_t th;

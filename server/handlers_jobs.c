@@ -33,7 +33,7 @@ static st_sim *sd_sim_from_scene(sd_req *r, json_t *scene_arg, json_t *set, json
     const char *key;
     json_t *v;
     json_object_foreach(set, key, v) {
-        if (st_scene_set(scene, key, v, &err) != ST_OK) {
+        if (st_scene_override(scene, key, v, &err) != ST_OK) {
             if (!err.field[0]) snprintf(err.field, sizeof err.field, "%s", key);
             json_decref(scene);
             sd_reply_core_error(r, &err);
@@ -107,6 +107,21 @@ void sd_h_jobs_create(sd_req *r) {
     st_sim *sim = from ? sd_sim_from_snapshot(r, from, set, origin, sizeof origin)
                        : sd_sim_from_scene(r, scene, set, seed, origin, sizeof origin);
     if (!sim) return;
+    if (start) { /* the checks sd_job_go makes, before the job exists: a rejected request leaves none behind */
+        const double t = st_sim_time(sim);
+        if (st_sim_finished(sim)) {
+            st_sim_free(sim);
+            sd_reply_error(r, "wrong_state", "start", "the %s has reached the end of its protocol (t = %g h)",
+                           from ? "snapshot" : "scene", t);
+            return;
+        }
+        if (until && !(json_number_value(until) > t + 1e-9)) {
+            st_sim_free(sim);
+            sd_reply_error(r, "bad_field", "until_hours", "until_hours = %g is not after the job's time t = %.17g h",
+                           json_number_value(until), t);
+            return;
+        }
+    }
     const char *code;
     sd_job *j = sd_job_create(sim, json_string_value(json_object_get(r->body, "label")), origin, &code);
     if (!j) {
@@ -291,7 +306,13 @@ void sd_h_job_snapshot(sd_req *r) {
     sd_read_ctx c = {.what = 2};
     if (sd_job_read(r, j, &c)) {
         char sid[32];
-        if (sd_snapshot_add(c.doc, sd_job_id(j), c.t, c.steps, sid, sizeof sid) != 0)
+        int rc = sd_snapshot_add(c.doc, sd_job_id(j), c.t, c.steps, sid, sizeof sid, 0);
+        if (rc == -2)
+            sd_reply_error(r, "too_many_snapshots", NULL,
+                           "the stored snapshots are at --max-snapshots (%d) or --max-snapshot-bytes (%zu); delete "
+                           "some first (DELETE /snapshots/{sid})",
+                           sd_cfg.max_snaps, sd_cfg.max_snap_bytes);
+        else if (rc != 0)
             sd_reply_error(r, "no_memory", NULL, "cannot store the snapshot");
         else
             sd_reply_json(r, 201, json_pack("{s:s, s:f, s:I, s:s}", "snapshot", sid, "t", c.t, "steps",

@@ -7,6 +7,7 @@
 #include <microhttpd.h>
 #include <netdb.h>
 #include <netinet/in.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -18,12 +19,104 @@
 static struct MHD_Daemon *sd_daemon;
 static int sd_port;
 
+/* ----- connections: the over-limit 503 and the header deadline ------------------
+ *
+ * MHD accepts up to --max-connections + SD_CONN_SPARE connections; those
+ * beyond --max-connections get a 503 with the JSON error body instead of a
+ * reset (beyond the spare ones, MHD refuses them). A connection that has
+ * not sent a complete request head within --header-timeout seconds of
+ * opening (or of its last request, on a kept-alive connection) is shut
+ * down by the watchdog: a client that trickles header lines (slowloris)
+ * cannot hold the slots, which the idle --timeout alone would let it do. */
+
+#define SD_CONN_SPARE 16
+
+typedef struct sd_conn {
+    struct sd_conn *prev, *next;
+    MHD_socket fd;
+    struct sockaddr_storage peer; /* checked before the shutdown: the fd is this connection's */
+    socklen_t plen;
+    double since;                 /* sd_now() when it began to wait for a request head */
+    int in_request;               /* between the head's arrival and the request's completion */
+} sd_conn;
+
+static pthread_mutex_t sd_conn_mu = PTHREAD_MUTEX_INITIALIZER;
+static sd_conn *sd_conns;
+static int sd_nconns;
+static pthread_t sd_watch_thread;
+static volatile int sd_watch_stop, sd_watch_on;
+
+static void sd_notify_conn(void *cls, struct MHD_Connection *c, void **socket_context,
+                           enum MHD_ConnectionNotificationCode toe) {
+    (void)cls;
+    if (toe == MHD_CONNECTION_NOTIFY_STARTED) {
+        sd_conn *k = calloc(1, sizeof *k);
+        if (!k) return;
+        const union MHD_ConnectionInfo *ci = MHD_get_connection_info(c, MHD_CONNECTION_INFO_CONNECTION_FD);
+        k->fd = ci ? ci->connect_fd : MHD_INVALID_SOCKET;
+        k->plen = sizeof k->peer;
+        if (k->fd == MHD_INVALID_SOCKET || getpeername(k->fd, (struct sockaddr *)&k->peer, &k->plen) != 0) k->plen = 0;
+        k->since = sd_now();
+        pthread_mutex_lock(&sd_conn_mu);
+        k->next = sd_conns;
+        if (sd_conns) sd_conns->prev = k;
+        sd_conns = k;
+        sd_nconns++;
+        pthread_mutex_unlock(&sd_conn_mu);
+        *socket_context = k;
+    } else if (toe == MHD_CONNECTION_NOTIFY_CLOSED && *socket_context) {
+        sd_conn *k = *socket_context;
+        pthread_mutex_lock(&sd_conn_mu);
+        if (k->prev) k->prev->next = k->next;
+        else sd_conns = k->next;
+        if (k->next) k->next->prev = k->prev;
+        sd_nconns--;
+        pthread_mutex_unlock(&sd_conn_mu);
+        free(k);
+        *socket_context = NULL;
+    }
+}
+
+static sd_conn *sd_conn_of(struct MHD_Connection *c) {
+    const union MHD_ConnectionInfo *ci = MHD_get_connection_info(c, MHD_CONNECTION_INFO_SOCKET_CONTEXT);
+    return ci ? (sd_conn *)ci->socket_context : NULL;
+}
+
+/* Once a second: shut down the connections whose request head is overdue.
+ * Under the lock, so the entry (and its fd, which MHD closes only after
+ * NOTIFY_CLOSED has taken the entry out) is still that connection's; the
+ * peer address is compared as well. MHD's thread then sees the socket
+ * fail and closes it. */
+static void *sd_watch(void *arg) {
+    (void)arg;
+    while (!sd_watch_stop) {
+        sleep(1);
+        double now = sd_now();
+        pthread_mutex_lock(&sd_conn_mu);
+        for (sd_conn *k = sd_conns; k; k = k->next) {
+            if (k->in_request || now - k->since < sd_cfg.header_timeout_s || k->fd == MHD_INVALID_SOCKET) continue;
+            struct sockaddr_storage p;
+            socklen_t pl = sizeof p;
+            if (k->plen && getpeername(k->fd, (struct sockaddr *)&p, &pl) == 0 && pl == k->plen &&
+                memcmp(&p, &k->peer, pl) == 0) {
+                if (sd_cfg.verbose) fprintf(stderr, "stratumd: no request head in %d s: connection closed\n",
+                                            sd_cfg.header_timeout_s);
+                shutdown(k->fd, SHUT_RDWR);
+            }
+            k->fd = MHD_INVALID_SOCKET; /* once */
+        }
+        pthread_mutex_unlock(&sd_conn_mu);
+    }
+    return NULL;
+}
+
 /* Per-request state kept by MHD between the calls of the access handler. */
 typedef struct sd_upload {
     char *buf;
     size_t len, cap;
     int too_large;
     int replied;   /* A response was queued before the body was read. */
+    int over;      /* Beyond --max-connections: a 503, and the connection closed. */
 } sd_upload;
 
 const char *sd_req_query(sd_req *r, const char *name) {
@@ -64,7 +157,7 @@ static void sd_upload_add(sd_upload *u, const char *data, size_t n) {
     u->buf[u->len] = 0;
 }
 
-static enum MHD_Result sd_queue(struct MHD_Connection *c, sd_req *r) {
+static enum MHD_Result sd_queue(struct MHD_Connection *c, sd_req *r, int close_after) {
     struct MHD_Response *resp;
     if (r->reply_fd >= 0) {
         resp = MHD_create_response_from_fd(r->reply_fd_size, r->reply_fd);
@@ -79,6 +172,7 @@ static enum MHD_Result sd_queue(struct MHD_Connection *c, sd_req *r) {
     if (!resp) return MHD_NO;
     if (r->ctype && r->status != 204) MHD_add_response_header(resp, MHD_HTTP_HEADER_CONTENT_TYPE, r->ctype);
     MHD_add_response_header(resp, "X-Content-Type-Options", "nosniff");
+    if (close_after) MHD_add_response_header(resp, MHD_HTTP_HEADER_CONNECTION, "close");
     if (r->route) MHD_add_response_header(resp, MHD_HTTP_HEADER_CACHE_CONTROL, "no-store");
     if (r->allow[0]) MHD_add_response_header(resp, MHD_HTTP_HEADER_ALLOW, r->allow);
     if (r->www_auth) MHD_add_response_header(resp, MHD_HTTP_HEADER_WWW_AUTHENTICATE, "Bearer realm=\"stratumd\"");
@@ -108,11 +202,15 @@ static enum MHD_Result sd_handle(struct MHD_Connection *c, const char *url, cons
     r.body_too_large = u->too_large;
     r.reply_fd = -1;
     r.status = 500;
-    sd_dispatch(&r);
+    if (u->over)
+        sd_reply_error(&r, "too_many_connections", NULL, "%d connections are open already (--max-connections); try again",
+                       sd_cfg.max_conns);
+    else
+        sd_dispatch(&r);
     if (sd_cfg.verbose)
         fprintf(stderr, "stratumd: %s %s -> %d (%zu bytes, %.1f ms)\n", method, url, r.status,
                 r.reply_fd >= 0 ? r.reply_fd_size : r.reply_len, 1e3 * (sd_now() - t0));
-    enum MHD_Result ret = sd_queue(c, &r);
+    enum MHD_Result ret = sd_queue(c, &r, u->over);
     free(r.reply);
     if (r.reply_fd >= 0) close(r.reply_fd);
     json_decref(r.body);
@@ -127,6 +225,17 @@ static enum MHD_Result sd_access(void *cls, struct MHD_Connection *c, const char
         u = calloc(1, sizeof *u);
         if (!u) return MHD_NO;
         *con_cls = u;
+        sd_conn *k = sd_conn_of(c);
+        int over = 0;
+        pthread_mutex_lock(&sd_conn_mu);
+        if (k) k->in_request = 1;
+        over = sd_nconns > sd_cfg.max_conns;
+        pthread_mutex_unlock(&sd_conn_mu);
+        if (over) { /* one of the spare connections: told so, then closed */
+            u->replied = 1;
+            u->over = 1;
+            return sd_handle(c, url, method, u);
+        }
         /* A declared body far beyond the limit, or one the client waits to
          * send (Expect: 100-continue), is refused before it is read. */
         const char *cl = MHD_lookup_connection_value(c, MHD_HEADER_KIND, MHD_HTTP_HEADER_CONTENT_LENGTH);
@@ -178,6 +287,13 @@ static size_t sd_unescape(void *cls, struct MHD_Connection *c, char *s) {
 }
 
 static void sd_completed(void *cls, struct MHD_Connection *c, void **con_cls, enum MHD_RequestTerminationCode toe) {
+    sd_conn *k = sd_conn_of(c);
+    if (k) { /* a kept-alive connection waits for its next request head from now */
+        pthread_mutex_lock(&sd_conn_mu);
+        k->in_request = 0;
+        k->since = sd_now();
+        pthread_mutex_unlock(&sd_conn_mu);
+    }
     sd_upload *u = *con_cls;
     if (u) {
         free(u->buf);
@@ -232,7 +348,8 @@ int sd_http_start(void) {
                      MHD_USE_ERROR_LOG | (ipv6 ? MHD_USE_IPv6 : 0);
     sd_daemon = MHD_start_daemon(flags, 0, NULL, NULL, sd_access, NULL,
                                  MHD_OPTION_LISTEN_SOCKET, (MHD_socket)fd,
-                                 MHD_OPTION_CONNECTION_LIMIT, (unsigned)sd_cfg.max_conns,
+                                 MHD_OPTION_CONNECTION_LIMIT, (unsigned)(sd_cfg.max_conns + SD_CONN_SPARE),
+                                 MHD_OPTION_NOTIFY_CONNECTION, sd_notify_conn, NULL,
                                  MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)sd_cfg.timeout_s,
                                  MHD_OPTION_NOTIFY_COMPLETED, sd_completed, NULL,
                                  MHD_OPTION_UNESCAPE_CALLBACK, sd_unescape, NULL,
@@ -242,10 +359,16 @@ int sd_http_start(void) {
         close(fd);
         return -1;
     }
+    if (sd_cfg.header_timeout_s > 0 && pthread_create(&sd_watch_thread, NULL, sd_watch, NULL) == 0) sd_watch_on = 1;
     return 0;
 }
 
 void sd_http_stop(void) {
+    if (sd_watch_on) {
+        sd_watch_stop = 1;
+        pthread_join(sd_watch_thread, NULL);
+        sd_watch_on = 0;
+    }
     if (sd_daemon) MHD_stop_daemon(sd_daemon);
     sd_daemon = NULL;
 }

@@ -532,9 +532,13 @@ const char *sd_job_go(sd_job *j, sd_go_kind kind, double amount, int wait, char 
     if (wait) {
         long gen = j->gen;
         while (j->state == SD_RUNNING && j->gen == gen && !j->dead) pthread_cond_wait(&j->changed, &j->mu);
+        if (j->dead) { /* deleted by another request while this one waited */
+            snprintf(msg, cap, "job %s was deleted while this request waited for it", j->id);
+            code = "unknown_job";
+        }
     }
     pthread_mutex_unlock(&j->mu);
-    return NULL;
+    return code;
 }
 
 const char *sd_job_pause(sd_job *j, char *msg, size_t cap) {
@@ -602,9 +606,9 @@ static json_t *sd_job_json_locked(sd_job *j) {
     }
     if (remaining < 0 && isfinite(target_t) && j->dt > 0) {
         double n = ceil((target_t - j->t) / j->dt - 1e-6);
-        if (n < 1e15) remaining = (long)n; /* Beyond that: unknown (null). */
-    }
-    if (remaining < 0 && isfinite(target_t)) remaining = 0;
+        if (n < 1e15) remaining = n > 0 ? (long)n : 0; /* Beyond that: unknown (null). */
+    } else if (remaining < 0 && isfinite(target_t))
+        remaining = 0; /* no step size to count by: nothing left that steps */
     double rate = j->rate, now = sd_now();
     if (j->state == SD_RUNNING && j->rate_t0 == j->run_t0 && now - j->run_t0 > 0.02)
         rate = (double)(j->steps - j->run_s0) / (now - j->run_t0);

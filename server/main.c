@@ -30,10 +30,16 @@ static void sd_usage(FILE *f) {
             "  --token-file FILE    the same, the token read from the first line of FILE (keeps it\n"
             "                       out of the process list)\n"
             "  --max-jobs N         jobs alive at once; more get 429 too_many_jobs (default 32)\n"
+            "  --max-snapshots N    snapshots stored at once; more get 429 too_many_snapshots (default 256)\n"
+            "  --max-snapshot-bytes BYTES  their total size (default 4294967296)\n"
             "  --web DIR            dashboard files served at / (default ./web)\n"
             "  --max-body BYTES     largest request body; larger get 413 too_large (default 16777216)\n"
-            "  --max-connections N  concurrent HTTP connections (default 128)\n"
+            "  --max-connections N  concurrent HTTP connections; up to 16 more get 503\n"
+            "                       too_many_connections (default 128)\n"
             "  --timeout S          idle connection timeout, seconds (default 60)\n"
+            "  --header-timeout S   a connection must send a complete request head within S seconds\n"
+            "                       of opening or of its last request, or it is closed (default 20;\n"
+            "                       0: no limit)\n"
             "  --cors ORIGIN        send Access-Control-Allow-Origin: ORIGIN (default: none; the\n"
             "                       dashboard is served from the same origin and needs none)\n"
             "  --demo SCENE         start one job of SCENE (seed 1) running at start-up\n"
@@ -136,7 +142,7 @@ static void sd_save_job(sd_job *j, void *ctx) {
         fprintf(stderr, "stratumd: job %s: could not snapshot it\n", sd_job_id(j));
         return;
     }
-    if (sd_snapshot_add(s.doc, sd_job_id(j), s.t, s.steps, sid, sizeof sid) == 0)
+    if (sd_snapshot_add(s.doc, sd_job_id(j), s.t, s.steps, sid, sizeof sid, 1) == 0)
         fprintf(stderr, "stratumd: job %s saved as snapshot %s (t = %.6g h, %ld steps)\n", sd_job_id(j), sid, s.t,
                 s.steps);
 }
@@ -145,13 +151,16 @@ int main(int argc, char **argv) {
     snprintf(sd_cfg.bind, sizeof sd_cfg.bind, "127.0.0.1");
     sd_cfg.port = 8750;
     sd_cfg.max_jobs = 32;
+    sd_cfg.max_snaps = 256;
+    sd_cfg.max_snap_bytes = (size_t)4 << 30;
     sd_cfg.max_body = 16u << 20;
     sd_cfg.max_conns = 128;
     sd_cfg.timeout_s = 60;
+    sd_cfg.header_timeout_s = 20;
     const char *web = NULL, *demo = NULL;
     static char token_buf[512];
 
-    enum { O_BIND = 1, O_PORT, O_STATE, O_TOKEN, O_TOKENFILE, O_MAXJOBS, O_WEB, O_MAXBODY, O_MAXCONN, O_TIMEOUT, O_CORS,
+    enum { O_BIND = 1, O_PORT, O_STATE, O_TOKEN, O_TOKENFILE, O_MAXJOBS, O_MAXSNAPS, O_MAXSNAPB, O_WEB, O_MAXBODY, O_MAXCONN, O_TIMEOUT, O_HDRTIMEOUT, O_CORS,
            O_DEMO, O_VERBOSE, O_VERSION, O_HELP };
     static const struct option opts[] = {
         {"bind", required_argument, NULL, O_BIND},
@@ -160,10 +169,13 @@ int main(int argc, char **argv) {
         {"token", required_argument, NULL, O_TOKEN},
         {"token-file", required_argument, NULL, O_TOKENFILE},
         {"max-jobs", required_argument, NULL, O_MAXJOBS},
+        {"max-snapshots", required_argument, NULL, O_MAXSNAPS},
+        {"max-snapshot-bytes", required_argument, NULL, O_MAXSNAPB},
         {"web", required_argument, NULL, O_WEB},
         {"max-body", required_argument, NULL, O_MAXBODY},
         {"max-connections", required_argument, NULL, O_MAXCONN},
         {"timeout", required_argument, NULL, O_TIMEOUT},
+        {"header-timeout", required_argument, NULL, O_HDRTIMEOUT},
         {"cors", required_argument, NULL, O_CORS},
         {"demo", required_argument, NULL, O_DEMO},
         {"verbose", no_argument, NULL, O_VERBOSE},
@@ -183,7 +195,13 @@ int main(int argc, char **argv) {
             break;
         case O_PORT: sd_cfg.port = (int)sd_arg_num("--port", optarg, 0, 65535); break;
         case O_STATE: sd_cfg.state_dir = optarg; break;
-        case O_TOKEN: sd_cfg.token = *optarg ? optarg : NULL; break;
+        case O_TOKEN:
+            if (!*optarg) { /* e.g. --token "$UNSET": refused rather than run without authentication */
+                fprintf(stderr, "stratumd: --token: the token is empty\n");
+                return 2;
+            }
+            sd_cfg.token = optarg;
+            break;
         case O_TOKENFILE: {
             FILE *f = fopen(optarg, "r");
             if (!f || !fgets(token_buf, sizeof token_buf, f)) {
@@ -201,10 +219,15 @@ int main(int argc, char **argv) {
             break;
         }
         case O_MAXJOBS: sd_cfg.max_jobs = (int)sd_arg_num("--max-jobs", optarg, 1, 100000); break;
+        case O_MAXSNAPS: sd_cfg.max_snaps = (int)sd_arg_num("--max-snapshots", optarg, 1, 1000000); break;
+        case O_MAXSNAPB:
+            sd_cfg.max_snap_bytes = (size_t)sd_arg_num("--max-snapshot-bytes", optarg, 1024, 1ll << 50);
+            break;
         case O_WEB: web = optarg; break;
         case O_MAXBODY: sd_cfg.max_body = (size_t)sd_arg_num("--max-body", optarg, 64, 1ll << 32); break;
         case O_MAXCONN: sd_cfg.max_conns = (int)sd_arg_num("--max-connections", optarg, 1, 10000); break;
         case O_TIMEOUT: sd_cfg.timeout_s = (int)sd_arg_num("--timeout", optarg, 1, 86400); break;
+        case O_HDRTIMEOUT: sd_cfg.header_timeout_s = (int)sd_arg_num("--header-timeout", optarg, 0, 86400); break;
         case O_CORS: sd_cfg.cors = optarg; break;
         case O_DEMO: demo = optarg; break;
         case 'v':

@@ -115,7 +115,7 @@ const sd_route sd_routes[] = {
      "bad_json bad_field invalid_scene wrong_state too_large " JOB_ERR,
      "Change parameters of a job that is not running (e.g. a smaller dt after `unstable`).", "The job."},
     {"POST", "/jobs/{id}/snapshot", sd_h_job_snapshot, SD_R_BODY, F_NONE, NULL, 201,
-     "bad_json bad_field no_memory " JOB_ERR,
+     "bad_json bad_field no_memory too_many_snapshots " JOB_ERR,
      "Snapshot the job between two steps (a running job keeps running).",
      "{\"snapshot\": SID, \"t\", \"steps\", \"job\"}"},
     {"GET", "/jobs/{id}/stats", sd_h_job_stats, 0, NULL, Q_STATS, 200, "bad_field " JOB_ERR,
@@ -280,6 +280,26 @@ static int sd_check_query(sd_req *r, const sd_field *fields) {
     return 1;
 }
 
+/* The key of the member whose value ends near byte pos of a body that
+ * failed to parse (a number out of range: "seed": 1e400), into out; 0 when
+ * there is none (the value is not an object member). Best effort: the
+ * member's own key, not its whole path. */
+static int sd_key_before(const char *b, size_t len, size_t pos, char *out, size_t cap) {
+    if (pos > len) pos = len;
+    long k = (long)pos - 1;
+    while (k >= 0 && b[k] != ':' && b[k] != ',' && b[k] != '{' && b[k] != '[') k--; /* back over the value */
+    if (k < 0 || b[k] != ':') return 0;
+    k--;
+    while (k >= 0 && strchr(" \t\r\n", b[k])) k--;
+    if (k < 1 || b[k] != '"') return 0;
+    long e = k--;
+    while (k >= 0 && !(b[k] == '"' && (k == 0 || b[k - 1] != '\\'))) k--;
+    if (k < 0 || e - k - 1 <= 0 || (size_t)(e - k - 1) >= cap) return 0;
+    memcpy(out, b + k + 1, (size_t)(e - k - 1));
+    out[e - k - 1] = 0;
+    return 1;
+}
+
 /* Parse the raw body into r->body (an object; empty body = {}). */
 static int sd_parse_body(sd_req *r) {
     size_t i = 0;
@@ -291,6 +311,13 @@ static int sd_parse_body(sd_req *r) {
     json_error_t e;
     r->body = json_loadb(r->body_data, r->body_len, JSON_REJECT_DUPLICATES, &e);
     if (!r->body) {
+        char key[128];
+        if ((strstr(e.text, "overflow") || strstr(e.text, "too big")) &&
+            sd_key_before(r->body_data, r->body_len, (size_t)e.position, key, sizeof key)) {
+            sd_reply_error(r, "bad_field", key, "'%s' is out of range (line %d, column %d: %s)", key, e.line, e.column,
+                           e.text);
+            return 0;
+        }
         sd_reply_error(r, "bad_json", NULL, "malformed JSON at line %d, column %d: %s", e.line, e.column, e.text);
         return 0;
     }

@@ -26,11 +26,14 @@ typedef struct sd_config {
     const char *state_dir;    /* Snapshots are written here as SID.json. Default: none. */
     const char *token;        /* Bearer token required on every API route but GET /health. */
     int max_jobs;             /* Jobs alive at once. Default: 32. */
+    int max_snaps;            /* Snapshots stored at once (POST /jobs/{id}/snapshot). Default: 256. */
+    size_t max_snap_bytes;    /* Their total size, bytes. Default: 4 GiB. */
     char web_dir[4096];       /* Static files (the dashboard), realpath. Default: ./web. */
     int have_web;             /* 1 when web_dir exists. */
     size_t max_body;          /* Largest request body, bytes. Default: 16 MiB. */
     int max_conns;            /* Concurrent connections. Default: 128. */
     int timeout_s;            /* Idle connection timeout, s. Default: 60. */
+    int header_timeout_s;     /* A request head must arrive within this, s (0: no limit). Default: 20. */
     const char *cors;         /* Access-Control-Allow-Origin value, or NULL (none). */
     int verbose;              /* Log one line per request to stderr. */
 } sd_config;
@@ -223,7 +226,9 @@ char *sd_job_stats_text(sd_job *j, size_t *len);
 int sd_snapshots_init(void);    /* Loads SID.json files from --state-dir. */
 void sd_snapshots_free(void);
 /* Store a snapshot document (stolen); fills sid. 0 or -1 (out of memory). */
-int sd_snapshot_add(json_t *doc, const char *job_id, double t, long steps, char *sid, size_t sidcap);
+/* 0; -1 out of memory; -2 over --max-snapshots or --max-snapshot-bytes (not checked with force: the
+ * shutdown's saves). */
+int sd_snapshot_add(json_t *doc, const char *job_id, double t, long steps, char *sid, size_t sidcap, int force);
 /* The stored document: new reference, or NULL. */
 json_t *sd_snapshot_get(const char *sid);
 /* The stored text (malloc'ed), or NULL. */

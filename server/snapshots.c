@@ -130,12 +130,21 @@ void sd_snapshots_free(void) {
     pthread_mutex_unlock(&sd_snap_mu);
 }
 
-int sd_snapshot_add(json_t *doc, const char *job_id, double t, long steps, char *sid, size_t sidcap) {
+int sd_snapshot_add(json_t *doc, const char *job_id, double t, long steps, char *sid, size_t sidcap, int force) {
     char *text = json_dumps(doc, JSON_COMPACT);
     json_decref(doc);
     if (!text) return -1;
     size_t len = strlen(text);
     pthread_mutex_lock(&sd_snap_mu);
+    if (!force) {
+        size_t total = len;
+        for (int i = 0; i < sd_nsnaps; i++) total += sd_snaps[i].len;
+        if (sd_nsnaps >= sd_cfg.max_snaps || total > sd_cfg.max_snap_bytes) {
+            pthread_mutex_unlock(&sd_snap_mu);
+            free(text);
+            return -2;
+        }
+    }
     long n = sd_next_sid++;
     pthread_mutex_unlock(&sd_snap_mu);
     snprintf(sid, sidcap, "s%ld", n);

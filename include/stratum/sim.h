@@ -61,6 +61,9 @@ json_t *st_scene_resolve(json_t *scene_or_name, st_error *err);
  * scene object to value (borrowed, copied), creating intermediate objects.
  * Does not validate the value; st_sim_new does. */
 st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error *err);
+/* st_scene_set for a user's override: a path no parameter has is refused
+ * first, naming the whole path (e.g. "forces.nope.k", not "forces.nope"). */
+st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_error *err);
 /* Parse "path=value" (value as JSON, else as a bare string) and apply it. */
 st_status st_scene_set_arg(json_t *scene, const char *assignment, st_error *err);
 /* Validate a scene without building cells: ST_OK or the first error. */

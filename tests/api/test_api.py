@@ -366,6 +366,40 @@ class TestBenchNumerics(Base):
         self.raw_error("GET", "/bench/numerics/b999", None, 404, "unknown_bench")
 
 
+class TestJobEdges(Base):
+    def test_wait_on_a_deleted_job_is_404(self):
+        j = self.job(set={"hours": 1e6})
+        out = {}
+
+        def waiter():
+            try:
+                out["job"] = self.c.step(j["id"], steps=10 ** 9, wait=True)
+            except StratumError as e:
+                out["error"] = e
+
+        th = threading.Thread(target=waiter)
+        th.start()
+        time.sleep(0.3)
+        self.c.delete(j["id"])
+        th.join(30)
+        self.assertFalse(th.is_alive())
+        self.assertIn("error", out, out)
+        self.assertEqual((out["error"].status, out["error"].code), (404, "unknown_job"))
+
+    def test_steps_left_unknown_is_null(self):
+        j = self.job("relax", set={"integrator.dt": 1e-300})
+        self.assertIsNone(self.c.job(j["id"])["progress"]["steps_left"])
+        k = self.job("relax")
+        self.assertGreater(self.c.job(k["id"])["progress"]["steps_left"], 0)
+
+    def test_bench_created_is_unix_time(self):
+        st, _, data = D.raw("POST", "/bench/numerics",
+                            json.dumps({"scene": "relax", "quick": True, "bias": False, "hours": 0.05}),
+                            {"Content-Type": "application/json"})
+        self.assertEqual(st, 202, data)
+        self.assertLess(abs(json.loads(data)["created"] - time.time()), 300, data)
+
+
 # ----- errors --------------------------------------------------------------------
 
 
@@ -409,6 +443,33 @@ class TestErrors(Base):
         self.raw_error("POST", p + "/run", '{"until_hours": "soon"}', 400, "bad_field", "until_hours")
         self.raw_error("POST", p + "/set", "{}", 400, "bad_field", "set")
         self.raw_error("GET", p + "/stats?since=abc", None, 400, "bad_field", "since")
+
+    def test_out_of_range_numbers_name_their_field(self):
+        self.raw_error("POST", "/jobs", '{"scene": "paper-fill", "seed": 1e400}', 400, "bad_field", "seed")
+        self.raw_error("POST", "/jobs", '{"scene": "paper-fill", "seed": 99999999999999999999999}', 400, "bad_field",
+                       "seed")
+        self.raw_error("POST", "/jobs", '{"scene": "paper-fill", "set": {"integrator.dt": -1e999}}', 400, "bad_field",
+                       "integrator.dt")
+        # an unknown override path is named whole, at creation and on a live job
+        self.assertApiError(400, "invalid_scene", "no.such.path", self.c.create_job, SCENE, set={"no.such.path": 1})
+        j = self.job()
+        self.assertApiError(400, "invalid_scene", "forces.repulsion.nope", self.c.set, j["id"],
+                            {"forces.repulsion.nope": 1})
+
+    def test_rejected_create_leaves_no_job(self):
+        before = [j["id"] for j in self.c.jobs()]
+        self.assertApiError(400, "bad_field", "until_hours", self.c.create_job, SCENE, start=True, until_hours=0)
+        self.assertEqual([j["id"] for j in self.c.jobs()], before)
+        done = self.job(set={"hours": 0.05})
+        self.assertEqual(self.c.run(done["id"], wait=True)["state"], "finished")
+        sid = self.c.snapshot(done["id"])["snapshot"]
+        before = [j["id"] for j in self.c.jobs()]
+        e = self.assertApiError(409, "wrong_state", "start", self.c.create_job, from_snapshot=sid, start=True)
+        self.assertEqual([j["id"] for j in self.c.jobs()], before)
+        self.assertNotIn(" j", " " + e.message.split("(")[0])  # names no job the client never saw
+        nxt = self.job()  # ids stay consecutive: the rejected requests used none up
+        self.assertEqual(int(nxt["id"][1:]), int(done["id"][1:]) + 1, (done["id"], nxt["id"]))
+        self.c.delete_snapshot(sid)
 
     def test_core_rejects_scene(self):
         self.assertApiError(400, "invalid_scene", "scene", self.c.create_job, "no-such-preset")
@@ -677,6 +738,90 @@ class TestLimits(unittest.TestCase):
     def test_no_cors_by_default(self):
         st, h, _ = D.raw("GET", "/health")
         self.assertNotIn("access-control-allow-origin", h)
+
+
+class TestGuards(unittest.TestCase):
+    """--max-connections (503 beyond it), --header-timeout, --max-snapshots."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.d = Daemon("--max-connections", "4", "--header-timeout", "1", "--max-snapshots", "2")
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+
+    def test_over_max_connections_is_503(self):
+        held = [socket.create_connection(("127.0.0.1", self.d.port)) for _ in range(4)]
+        try:
+            time.sleep(0.3)
+            st, h, data = self.d.raw("GET", "/jobs")
+            self.assertEqual(st, 503, data)
+            self.assertEqual(json.loads(data)["error"]["code"], "too_many_connections")
+            self.assertEqual(h.get("connection", "").lower(), "close")
+        finally:
+            for k in held:
+                k.close()
+        time.sleep(0.3)
+        self.assertEqual(self.d.raw("GET", "/jobs")[0], 200)
+
+    def test_slow_request_head_is_cut(self):
+        # A client that trickles header lines (slowloris) loses its connection
+        # after --header-timeout, and the slots come back.
+        socks = []
+        for _ in range(4):
+            k = socket.create_connection(("127.0.0.1", self.d.port))
+            k.sendall(b"GET /health HTTP/1.1\r\nHost: x\r\n")
+            socks.append(k)
+        t0 = time.monotonic()
+        try:
+            for k in socks:
+                k.settimeout(10)
+                while True:
+                    try:
+                        k.sendall(b"X-a: b\r\n")
+                        got = k.recv(4096)
+                    except (ConnectionError, socket.timeout, OSError):
+                        break
+                    if not got:
+                        break
+            self.assertLess(time.monotonic() - t0, 8)
+            self.assertEqual(self.d.raw("GET", "/health")[0], 200)
+        finally:
+            for k in socks:
+                k.close()
+
+    def test_a_long_request_is_not_cut(self):
+        c = self.d.client
+        j = c.create_job("relax", set={"hours": 1e6})
+        try:
+            threading.Timer(2.5, lambda: c.pause(j["id"])).start()
+            r = c.run(j["id"], wait=True)  # its head arrived: the deadline no longer applies
+            self.assertEqual(r["state"], "paused")
+        finally:
+            c.delete(j["id"])
+
+    def test_max_snapshots_429(self):
+        c = self.d.client
+        j = c.create_job("relax")
+        made = []
+        try:
+            made = [c.snapshot(j["id"])["snapshot"] for _ in range(2)]
+            with self.assertRaises(StratumError) as cm:
+                c.snapshot(j["id"])
+            self.assertEqual((cm.exception.status, cm.exception.code), (429, "too_many_snapshots"))
+            self.assertEqual(len(c.snapshots()), 2)
+            c.delete_snapshot(made.pop())
+            made.append(c.snapshot(j["id"])["snapshot"])
+        finally:
+            for sid in made:
+                c.delete_snapshot(sid)
+            c.delete(j["id"])
+
+    def test_empty_token_refused(self):
+        r = subprocess.run([DAEMON, "--port", "0", "--token", ""], capture_output=True, timeout=10)
+        self.assertEqual(r.returncode, 2)
+        self.assertIn(b"--token", r.stderr)
 
 
 class TestToken(unittest.TestCase):
