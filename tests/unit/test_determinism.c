@@ -248,6 +248,57 @@ static void test_snapshots(void) {
         json_decref(snap);
         st_sim_free(s);
     }
+    /* Tampered values are refused naming the field, not coerced. */
+    {
+        st_sim *s = preset("paper-fill", 3, NULL);
+        run(s, 400); /* dividing pairs exist: sibling links to break */
+        static const struct {
+            const char *col; /* a cells column (cell 0 unless a pair's cell), or a top-level key */
+            const char *json;
+            const char *field;
+        } T[] = {
+            {"type", "\"foo\"", "cells.type"},       {"type", "7", "cells.type"},
+            {"id", "-3", "cells.id"},                 {"id", "=1", "cells.id"}, /* =1: cell 1's id */
+            {"attached", "2", "cells.attached"},      {"sibling_index", "1000000", "cells.sibling_index"},
+            {"sibling_index", "-5", "cells.sibling_index"}, {"sibling_index", "=0", "cells.sibling_index"},
+            {"sibling_index", "=p", "cells.sibling_index"}, /* one side of a pair's link: not mutual */
+            {".steps", "-5", "steps"},                {".k_dt", "-1", "k_dt"},
+            {".next_id", "0", "next_id"},             {".rng.type", "\"taus\"", "rng.type"},
+        };
+        int pair = -1;
+        for (int i = 0; i < s->n && pair < 0; i++)
+            if (s->sib[i] > i) pair = i;
+        CHECK(pair >= 0, "a dividing pair to tamper with");
+        for (size_t k = 0; k < sizeof T / sizeof T[0]; k++) {
+            json_t *snap = st_sim_snapshot(s), *c = json_object_get(snap, "cells");
+            json_t *v = json_loads(T[k].json, JSON_DECODE_ANY, NULL);
+            if (T[k].json[0] == '=') { /* another cell's value, or a self link */
+                json_decref(v);
+                v = T[k].json[1] == '1' ? json_copy(json_array_get(json_object_get(c, T[k].col), 1))
+                    : T[k].json[1] == '0' ? json_integer(0) : json_integer(-1);
+            }
+            int at = T[k].json[0] == '=' && T[k].json[1] == 'p' ? pair : 0;
+            if (T[k].col[0] == '.') {
+                if (!strcmp(T[k].col, ".rng.type")) json_object_set_new(json_object_get(snap, "rng"), "type", v);
+                else json_object_set_new(snap, T[k].col + 1, v);
+            } else
+                json_array_set_new(json_object_get(c, T[k].col), (size_t)at, v);
+            st_error e = {0};
+            st_sim *r = st_sim_from_snapshot(snap, NULL, &e);
+            CHECK(!r && e.code == ST_ERR_INVALID && !strcmp(e.field, T[k].field),
+                  "snapshot with %s[%d] = %s refused naming '%s' (got '%s': %s)", T[k].col, at, T[k].json, T[k].field,
+                  e.field, e.message);
+            st_sim_free(r);
+            json_decref(snap);
+        }
+        json_t *snap = st_sim_snapshot(s);
+        st_error e = {0};
+        st_sim *r = st_sim_from_snapshot(snap, NULL, &e);
+        CHECK(r != NULL, "the untouched snapshot restores (%s)", e.message);
+        st_sim_free(r);
+        json_decref(snap);
+        st_sim_free(s);
+    }
 }
 
 /* ----- a 100 h pinned fill --------------------------------------------------------------- */
