@@ -64,7 +64,7 @@ static const pdesc P[] = {
     {"pin_prolif", PT_BOOL, O(pin_prolif), 0, 0, 0, 0, 0, NULL, 0, "Restore proliferative cells' z after each step (the fill)."},
     {"integrator", PT_GROUP, -1, 0, 0, 0, 0, 0, NULL, 0, "Time stepping of the mechanics."},
     {"integrator.method", PT_INTEGRATOR, O(integrator), 0, 0, 0, 0, 0, NULL, 0, "Integrator by name (see `stratum integrators`)."},
-    {"integrator.dt", PT_DBL, O(dt), 1.0 / 120.0, 0, 10, 1, 0, NULL, 0, "Event step, h (events happen at its boundaries)."},
+    {"integrator.dt", PT_DBL, O(dt), 1.0 / 120.0, 1e-6, 10, 0, 0, NULL, 0, "Event step, h (events happen at its boundaries)."},
     {"integrator.tol", PT_DBL, O(tol), 1e-4, 0, 1, 1, 0, NULL, 0, "Adaptive methods: error tolerance on positions, CD."},
     {"integrator.dt_min", PT_DBL, O(dt_min), 1e-9, 0, 1, 1, 0, NULL, 0, "Adaptive/implicit methods: smallest sub-step, h."},
     {"integrator.newton_tol", PT_DBL, O(newton_tol), 1e-10, 0, 1, 1, 0, NULL, 0, "Implicit methods: Newton tolerance on positions, CD."},
@@ -73,7 +73,7 @@ static const pdesc P[] = {
     {"stats.interval", PT_DBL, O(stats_interval), 6, 0, 1e6, 1, 0, NULL, 0, "Sampling interval, h."},
     {"limits", PT_GROUP, -1, 0, 0, 0, 0, 0, NULL, 0, "Guards."},
     {"limits.max_cells", PT_INT, O(max_cells), 100000, 1, 50000000, 0, 0, NULL, 0, "A division beyond this many cells stops the job."},
-    {"limits.movement_threshold", PT_DBL, O(movement_threshold), 1.5, 0, 100, 1, 0, NULL, 0, "Largest displacement of a cell in one step, CD."},
+    {"limits.movement_threshold", PT_DBL, O(movement_threshold), 1.5, 0, 1.5, 1, 0, NULL, 0, "Largest displacement of a cell in one step, CD (the reference's 1.5 or tighter)."},
     {"parallel", PT_GROUP, -1, 0, 0, 0, 0, 0, NULL, 0, "Threads inside one job (off by default: one job, one thread)."},
     {"parallel.threads", PT_INT, O(threads), 1, 1, 64, 0, 0, NULL, 0, "Threads of the pair-force kernel (from 2048 cells); the same cells, bit for bit, for any count >= 2 (1: the serial kernel, round-off apart)."},
 };
@@ -241,9 +241,14 @@ st_status st_params_parse(json_t *scene, st_params *p, const char *prefix, st_er
         return st_error_set(err, ST_ERR_INVALID, f, "'%s' must be a string", f);
     }
     if ((v = json_object_get(scene, "seed")) &&
-        (!json_is_integer(v) || json_integer_value(v) < 0)) {
+        (!json_is_integer(v) || json_integer_value(v) < 1 || json_integer_value(v) > 4294967295LL)) {
+        /* GSL's mt19937 takes the seed's low 32 bits and maps 0 to 4357: outside 1 .. 2^32 - 1 two seeds
+         * would give the same run. */
         join(f, sizeof f, prefix, "seed");
-        return st_error_set(err, ST_ERR_INVALID, f, "'%s' must be a non-negative integer", f);
+        return st_error_set(err, ST_ERR_INVALID, f,
+                            "'%s' must be an integer from 1 to 4294967295 (the generator takes 32 bits; 0 would be "
+                            "4357)",
+                            f);
     }
     if ((v = json_object_get(scene, "hours")) &&
         (!json_is_number(v) || !(json_number_value(v) > 0) || !isfinite(json_number_value(v)))) {
@@ -256,6 +261,16 @@ st_status st_params_parse(json_t *scene, st_params *p, const char *prefix, st_er
     if (p->has_cycle && p->m + p->g1_base + p->s + p->g2 <= 0) {
         join(f, sizeof f, prefix, "cycle");
         return st_error_set(err, ST_ERR_INVALID, f, "'%s': the cycle length must be positive", f);
+    }
+    {
+        const double rc = p->has_adhesion ? 2.0 : 1.0; /* the cut-off (st_sim_derive) */
+        if ((p->has_repulsion || p->has_adhesion) && (p->width < rc || p->depth < rc)) {
+            join(f, sizeof f, prefix, p->width < rc ? "domain.width" : "domain.depth");
+            return st_error_set(err, ST_ERR_INVALID, f,
+                                "'%s' = %g is below the pair forces' range %g CD: a cell would meet its own periodic "
+                                "images",
+                                f, p->width < rc ? p->width : p->depth, rc);
+        }
     }
     if (p->stats_interval < p->dt) {
         join(f, sizeof f, prefix, "stats.interval");
@@ -343,8 +358,14 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
                 char f[224];
                 snprintf(f, sizeof f, "%s.set.%s", pre, k);
                 st_error e2 = {0};
-                if (strcmp(k, "cells") == 0 || strncmp(k, "phases", 6) == 0 || strcmp(k, "seed") == 0) {
+                if (strcmp(k, "cells") == 0 || strncmp(k, "cells.", 6) == 0 || strncmp(k, "phases", 6) == 0 ||
+                    strcmp(k, "seed") == 0 || strcmp(k, "hours") == 0) {
                     rc = st_error_set(err, ST_ERR_INVALID, f, "'%s': a phase cannot change %s", f, k);
+                    break;
+                }
+                if (strcmp(k, "domain") == 0 || strcmp(k, "domain.width") == 0 || strcmp(k, "domain.depth") == 0) {
+                    rc = st_error_set(err, ST_ERR_INVALID, f,
+                                      "'%s': a phase cannot change the periodic base (domain.width, domain.depth)", f);
                     break;
                 }
                 if (st_scene_override(base, k, v, &e2)) {
@@ -394,6 +415,32 @@ st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_e
         int special = 0;
         for (int i = 0; SPECIAL[i]; i++) special |= strcmp(SPECIAL[i], top) == 0;
         if (!special && !find(path)) return st_error_set(err, ST_ERR_INVALID, path, "unknown field '%s'", path);
+    }
+    json_t *phases = json_is_object(scene) ? json_object_get(scene, "phases") : NULL;
+    if (path && json_is_array(phases) && json_array_size(phases)) {
+        if (!strcmp(path, "hours"))
+            return st_error_set(err, ST_ERR_INVALID, path,
+                                "'hours' is the length of a scene without phases; this one's protocol is its phases' "
+                                "hours (run less with --hours or --steps, or give the phases)");
+        /* The user's override wins in every phase: a phase's own setting of
+         * the same field (or of fields under it) goes, and a phase's object
+         * that holds it gets it too. */
+        const size_t pl = strlen(path);
+        for (size_t q = 0; q < json_array_size(phases); q++) {
+            json_t *set = json_object_get(json_array_get(phases, q), "set");
+            if (!json_is_object(set)) continue;
+            const char *k;
+            json_t *v;
+            void *tmp;
+            json_object_foreach_safe(set, tmp, k, v) {
+                const size_t kl = strlen(k);
+                if (!strcmp(k, path) || (kl > pl && !strncmp(k, path, pl) && k[pl] == '.'))
+                    json_object_del(set, k);
+                else if (pl > kl && !strncmp(path, k, kl) && path[kl] == '.' && json_is_object(v) &&
+                         st_scene_set(v, path + kl + 1, value, err))
+                    return err ? err->code : ST_ERR_INVALID;
+            }
+        }
     }
     return st_scene_set(scene, path, value, err);
 }

@@ -164,7 +164,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         }
     }
     int phase = (int)json_integer_value(json_object_get(snap, "phase"));
-    if (phase < 0 || phase >= s->nphases) {
+    if (!json_is_integer(json_object_get(snap, "phase")) || phase < 0 || phase >= s->nphases) {
         bad(err, "phase", "is out of range");
         goto fail;
     }
@@ -179,6 +179,11 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
         goto fail;
     }
+    if (n > s->P->max_cells) {
+        st_error_set(err, ST_ERR_INVALID, "cells", "snapshot: %d cells, over the scene's limits.max_cells = %d", n,
+                     s->P->max_cells);
+        goto fail;
+    }
     s->n = n;
     if (read_darray(cells, "x", s->pos, n, 3, 1, err) || read_darray(cells, "y", s->pos + 1, n, 3, 1, err) ||
         read_darray(cells, "z", s->pos + 2, n, 3, 1, err) || read_darray(cells, "vx", s->vel, n, 3, 0, err) ||
@@ -186,6 +191,18 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         read_darray(cells, "age", s->age, n, 1, 1, err) || read_darray(cells, "g1", s->g1, n, 1, 1, err) ||
         read_darray(cells, "anchor_x", s->anchor, n, 2, 1, err) || read_darray(cells, "anchor_y", s->anchor + 1, n, 2, 1, err))
         goto fail;
+    for (int i = 0; i < n; i++) { /* the ranges a scene's cells.list allows */
+        const double *r = s->pos + 3 * i;
+        if (!(fabs(r[0]) <= 1e6 && fabs(r[1]) <= 1e6 && fabs(r[2]) <= 1e6)) {
+            bad(err, fabs(r[0]) > 1e6 ? "cells.x" : fabs(r[1]) > 1e6 ? "cells.y" : "cells.z",
+                "holds a position beyond +-1e6 CD");
+            goto fail;
+        }
+        if (!(s->age[i] >= 0 && s->age[i] <= 1e9) || !(s->g1[i] >= 0 && s->g1[i] <= 1e9)) {
+            bad(err, !(s->age[i] >= 0 && s->age[i] <= 1e9) ? "cells.age" : "cells.g1", "holds a value outside [0, 1e9] h");
+            goto fail;
+        }
+    }
     json_t *type = json_object_get(cells, "type"), *att = json_object_get(cells, "attached"),
            *sib = json_object_get(cells, "sibling_index");
     if (json_array_size(type) != (size_t)n || json_array_size(att) != (size_t)n || json_array_size(sib) != (size_t)n) {
@@ -246,6 +263,16 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     if (!isfinite(s->t_dt0)) { /* older snapshot: restart the exact clock here */
         s->t_dt0 = jget(json_object_get(snap, "t"));
         s->k_dt = 0;
+    } else if (!json_is_integer(json_object_get(snap, "k_dt")) || s->k_dt < 0) {
+        bad(err, "k_dt", "must be a non-negative integer (the steps since t_dt0)");
+        goto fail;
+    } else {
+        double tc = s->t_dt0 + (double)s->k_dt * s->P->dt, t = jget(json_object_get(snap, "t"));
+        if (!(fabs(tc - t) <= 1e-9 * (1 + fabs(t)))) {
+            st_error_set(err, ST_ERR_INVALID, "t",
+                         "snapshot: 't' = %.17g disagrees with t_dt0 + k_dt dt = %.17g (the exact clock)", t, tc);
+            goto fail;
+        }
     }
     s->next_id = json_integer_value(json_object_get(snap, "next_id"));
     s->integ_h = jget(json_object_get(snap, "integ_h"));
@@ -295,6 +322,20 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         st[k] = (unsigned char)(((a - HEX) << 4) | (b - HEX));
     }
     json_t *cn = json_object_get(snap, "counters");
+    {
+        const char *ck;
+        json_t *cv;
+        if (!json_is_object(cn)) {
+            bad(err, "counters", "must be an object");
+            goto fail;
+        }
+        json_object_foreach(cn, ck, cv) if (!json_is_integer(cv) || json_integer_value(cv) < 0) {
+            char f[96];
+            snprintf(f, sizeof f, "counters.%s", ck);
+            bad(err, f, "must be a non-negative integer");
+            goto fail;
+        }
+    }
     s->npairs = (long)json_integer_value(json_object_get(cn, "npairs"));
     s->nevals = (long)json_integer_value(json_object_get(cn, "nevals"));
     s->clamps = (long)json_integer_value(json_object_get(cn, "clamps"));
@@ -306,6 +347,10 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     s->births_total = (long)json_integer_value(json_object_get(cn, "births_total"));
     json_t *stats = json_object_get(snap, "stats");
     json_t *samples = json_object_get(stats, "samples");
+    if (!json_is_object(stats) || !json_is_array(samples)) {
+        bad(err, "stats", "must be an object with the samples (an array)");
+        goto fail;
+    }
     size_t ns = json_array_size(samples);
     s->samples = calloc(ns + 256, sizeof *s->samples);
     if (!s->samples) {

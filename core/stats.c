@@ -1,6 +1,7 @@
 /* stats.c -- the statistics of MODEL.md, sampled every stats.interval. */
 #include <math.h>
 #include <stdlib.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "internal.h"
@@ -145,9 +146,41 @@ static json_t *sample_json(const st_sample *o) {
     return j;
 }
 
+/* Forward Euler beyond its stability limit (dt lambda_max < 2) in the bulk
+ * of the tissue: the estimate (stability_margin_est) above 2 in two
+ * successive samples. One sample above 2 is a dividing pair's stiff spring
+ * just after a division, which the paper's scenes have now and then and
+ * which passes; two in a row is the packed tissue itself, whose stiffest
+ * modes then oscillate from step to step ("chatter", bounded by the
+ * nonlinearity: the guard does not catch it), and the velocities, hence
+ * the speed statistics, carry it. NULL when there is nothing to say. */
+static const char *chatter_warning(const st_sim *s, char *buf, size_t cap) {
+    if (strcmp(st_integrators[s->P->integrator]->name, "euler")) return NULL;
+    int n = 0;
+    double t0 = 0, mx = 0;
+    for (int i = 1; i < s->nsamples; i++) {
+        double a = s->samples[i - 1].stability_margin_est, b = s->samples[i].stability_margin_est;
+        if (a > 2 && b > 2) {
+            if (!n++) t0 = s->samples[i - 1].t;
+            mx = fmax(mx, fmax(a, b));
+        }
+    }
+    if (!n) return NULL;
+    snprintf(buf, cap,
+             "forward Euler beyond its stability limit: dt x lambda_max ~ %.3g > 2 (stability_margin_est) in %d pair(s) "
+             "of successive samples from t = %g h; the stiffest modes oscillate from step to step, so the velocities "
+             "and speeds are not to be trusted: use integrator.dt <= %.3g h or integrator.method ros2",
+             mx, n, t0, 1.8 * s->P->dt / mx);
+    return buf;
+}
+
 json_t *st_sim_stats_latest(const st_sim *s) {
     st_sample o;
     st_stats_compute((st_sim *)s, &o);
+    if (s->nsamples && s->samples[s->nsamples - 1].t == s->t) { /* ends on a sample: its interval's deaths */
+        o.deaths = s->samples[s->nsamples - 1].deaths;
+        o.death_rate = s->samples[s->nsamples - 1].death_rate;
+    }
     json_t *j = sample_json(&o);
     json_object_set_new(j, "steps", json_integer(s->steps));
     json_object_set_new(j, "phase", json_string(s->phases[s->phase].name));
@@ -156,6 +189,9 @@ json_t *st_sim_stats_latest(const st_sim *s) {
     json_object_set_new(j, "force_evaluations", json_integer(s->nevals));
     json_object_set_new(j, "accepted", json_integer(s->accepted));
     json_object_set_new(j, "daughters_m_end", json_integer(s->nheights));
+    char w[512];
+    const char *wt = chatter_warning(s, w, sizeof w);
+    json_object_set_new(j, "warning", wt ? json_string(wt) : json_null());
     return j;
 }
 

@@ -387,7 +387,7 @@ class TestJobEdges(Base):
         self.assertEqual((out["error"].status, out["error"].code), (404, "unknown_job"))
 
     def test_steps_left_unknown_is_null(self):
-        j = self.job("relax", set={"integrator.dt": 1e-300})
+        j = self.job("relax", set={"hours": 1e12, "integrator.dt": 1e-6})  # 1e18 steps: not counted
         self.assertIsNone(self.c.job(j["id"])["progress"]["steps_left"])
         k = self.job("relax")
         self.assertGreater(self.c.job(k["id"])["progress"]["steps_left"], 0)

@@ -264,6 +264,11 @@ static void test_snapshots(void) {
             {"sibling_index", "=p", "cells.sibling_index"}, /* one side of a pair's link: not mutual */
             {".steps", "-5", "steps"},                {".k_dt", "-1", "k_dt"},
             {".next_id", "0", "next_id"},             {".rng.type", "\"taus\"", "rng.type"},
+            {"age", "-100", "cells.age"},             {"g1", "-50", "cells.g1"},
+            {"x", "1e300", "cells.x"},                {".k_dt", "\"x\"", "k_dt"},
+            {".t", "1.0", "t"}, /* the exact clock t_dt0 + k_dt dt says otherwise */
+            {".counters", "5", "counters"},           {".stats", "null", "stats"},
+            {".phase", "\"0\"", "phase"},
         };
         int pair = -1;
         for (int i = 0; i < s->n && pair < 0; i++)

@@ -116,12 +116,17 @@ static void test_ranges(void) {
         {"forces.membrane_adhesion.alpha_prolif", "-50"},                          {"forces.rotational.k_phi", "-1"},
         {"forces.rotational.k_phi", "1e300"}, {"slough.height", "-1"},             {"slough.height", "1e300"},
         {"integrator.max_iter", "0"},         {"integrator.tol", "0"},
+        {"limits.movement_threshold", "1.6"}, /* only the reference's 1.5 or tighter (NUMERICS.md) */
+        {"integrator.dt", "1e-300"},          {"integrator.dt", "1e-7"}, /* 1e-6 h at least */
+        {"domain.width", "1.9"},              {"domain.depth", "1e-300"}, /* below the adhesion's range rc = 2 */
     };
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) reject(bad[i].path, bad[i].value, bad[i].path);
     /* Cross-field: the sampling interval below dt. */
     reject("stats.interval", "0.001", "stats.interval");
     /* Top-level specials. */
     reject("seed", "-1", "seed");
+    reject("seed", "0", "seed");          /* GSL's mt19937 would run seed 4357 */
+    reject("seed", "4294967296", "seed"); /* its low 32 bits: seed 0 */
     reject("seed", "1.5", "seed");
     reject("seed", "'one'", "seed");
     reject("hours", "-5", "hours");
@@ -293,6 +298,12 @@ static void test_phases(void) {
         {"set not an object", "'phases': [{'hours': 1, 'set': 5}]", "phases[0].set"},
         {"set changes cells", "'phases': [{'hours': 1, 'set': {'cells': {}}}]", "phases[0].set.cells"},
         {"set changes the seed", "'phases': [{'hours': 1, 'set': {'seed': 2}}]", "phases[0].set.seed"},
+        {"set changes a cells field", "'phases': [{'hours': 1}, {'hours': 1, 'set': {'cells.grid.nx': 3}}]",
+         "phases[1].set.cells.grid.nx"},
+        {"set changes the base", "'phases': [{'hours': 1}, {'hours': 1, 'set': {'domain.width': 20}}]",
+         "phases[1].set.domain.width"},
+        {"set changes the base (object)", "'phases': [{'hours': 1, 'set': {'domain': {'depth': 20}}}]",
+         "phases[0].set.domain"},
         {"set out of range", "'phases': [{'hours': 1}, {'hours': 1, 'set': {'forces.repulsion.k': -1}}]",
          "phases[1].set.forces.repulsion.k"},
         {"set unknown path", "'phases': [{'hours': 1}, {'hours': 1, 'set': {'forces.repulsion.kk': 1}}]",
@@ -409,6 +420,40 @@ static void test_overrides(void) {
     ov = sq("{'forces.repulsion.k': 30, 'integrator.dt': 0.004}");
     memset(&e, 0, sizeof e);
     CHECK(st_sim_set(s, ov, &e) == ST_OK && s->P->k == 30 && s->P->dt == 0.004 && st_sim_dt(s) == 0.004, "st_sim_set applies valid overrides");
+    json_decref(ov);
+    st_sim_free(s);
+}
+
+/* A user's override wins over a phase's own setting of the field (the
+ * presets' fill pins the proliferative cells in its set); 'hours' of a
+ * scene with phases is refused rather than ignored. */
+static void test_override_beats_phases(void) {
+    const char *PB = "{'cells': {'grid': {'nx': 2, 'ny': 2}}, 'integrator': {'dt': 0.01}, 'forces': {'repulsion': {'k': 15}},"
+                     " 'phases': [{'name': 'fill', 'hours': 1, 'set': {'pin_prolif': true, 'forces.repulsion': {'k': 20}}},"
+                     " {'name': 'rest', 'hours': 1, 'set': {'pin_prolif': false, 'forces.repulsion.k': 25}}]}";
+    json_t *sc = sq(PB);
+    st_error e = {0};
+    CHECK(st_scene_set_arg(sc, "pin_prolif=false", &e) == ST_OK && st_scene_set_arg(sc, "forces.repulsion.k=30", &e) == ST_OK,
+          "overrides of fields the phases set are taken (%s)", e.message);
+    st_sim *s = st_sim_new(sc, -1, &e);
+    CHECK(s && !s->phases[0].p.pin_prolif && !s->phases[1].p.pin_prolif && s->phases[0].p.k == 30 &&
+              s->phases[1].p.k == 30,
+          "the override holds in every phase (%s)", e.message);
+    st_sim_free(s);
+    json_decref(sc);
+    sc = sq(PB);
+    memset(&e, 0, sizeof e);
+    CHECK(st_scene_set_arg(sc, "hours=5", &e) == ST_ERR_INVALID && !strcmp(e.field, "hours"),
+          "'hours' of a scene with phases refused, not ignored (field '%s')", e.field);
+    memset(&e, 0, sizeof e);
+    CHECK(st_scene_set_arg(sc, "forces.nope.k=1", &e) == ST_ERR_INVALID && !strcmp(e.field, "forces.nope.k"),
+          "an unknown override path is named whole (field '%s')", e.field);
+    json_decref(sc);
+    /* Live: st_sim_set of a field the current phase set. */
+    s = build(PB, &e);
+    json_t *ov = sq("{'pin_prolif': false}");
+    CHECK(s && st_sim_set(s, ov, &e) == ST_OK && !s->P->pin_prolif && !s->phases[0].p.pin_prolif,
+          "st_sim_set of a phase's field takes effect now (%s)", e.message);
     json_decref(ov);
     st_sim_free(s);
 }
@@ -632,6 +677,7 @@ int main(void) {
     test_cells();
     test_phases();
     test_overrides();
+    test_override_beats_phases();
     test_presets();
     test_params_table();
     test_units();

@@ -180,9 +180,81 @@ static void test_deaths_and_sampling(void) {
     st_sim_free(s);
 }
 
+static st_sim *preset_run(const char *name, const char *set_path, double v, double hours) {
+    json_t *sc = st_scene_preset(name);
+    if (set_path) {
+        json_t *j = json_real(v);
+        st_scene_set(sc, set_path, j, NULL);
+        json_decref(j);
+    }
+    st_error e = {0};
+    st_sim *s = st_sim_new(sc, -1, &e);
+    json_decref(sc);
+    if (s) st_sim_run_until(s, hours, &e);
+    return s;
+}
+
+/* `latest` at a sample's time is that sample's interval (deaths, their
+ * rate), as the series row says, not the empty interval after it. */
+static void test_latest_on_a_sample(void) {
+    st_sim *s = preset_run("dense-packing", NULL, 0, 6);
+    json_t *all = st_sim_stats_json(s, -INFINITY), *l = json_object_get(all, "latest");
+    json_t *d = json_object_get(json_object_get(all, "series"), "deaths"),
+           *r = json_object_get(json_object_get(all, "series"), "death_rate");
+    double last_d = json_number_value(json_array_get(d, json_array_size(d) - 1)),
+           last_r = json_number_value(json_array_get(r, json_array_size(r) - 1));
+    CHECK(fabs(fnum(l, "t") - 6) < 1e-9 && last_d > 0 && fnum(l, "deaths") == last_d && fnum(l, "death_rate") == last_r,
+          "latest at t = 6 h (a sample): deaths %g and rate %g as the series' %g and %g", fnum(l, "deaths"),
+          fnum(l, "death_rate"), last_d, last_r);
+    json_decref(all);
+    st_sim_free(s);
+}
+
+/* Forward Euler beyond dt lambda_max = 2 in the bulk (k = 50 on the dense
+ * packing: the estimate 2.3-2.7 at every sample) is flagged in `latest`; the
+ * reference k = 15 (0.8) and a single sample above 2 (a division's stiff
+ * spring) are not; nor is an implicit method at k = 50. */
+static void test_chatter_warning(void) {
+    struct {
+        const char *what, *path;
+        double v;
+        int want;
+    } C[] = {{"k = 50, euler", "forces.repulsion.k", 50, 1}, {"k = 15, euler", NULL, 0, 0}};
+    for (size_t c = 0; c < sizeof C / sizeof C[0]; c++) {
+        st_sim *s = preset_run("dense-packing", C[c].path, C[c].v, 12);
+        json_t *l = st_sim_stats_latest(s);
+        json_t *w = json_object_get(l, "warning");
+        CHECK(C[c].want ? json_is_string(w) && strstr(json_string_value(w), "stability limit") : json_is_null(w),
+              "%s: %s", C[c].what, C[c].want ? "warned" : "no warning");
+        json_decref(l);
+        st_sim_free(s);
+    }
+    json_t *sc = st_scene_preset("dense-packing");
+    json_t *k = json_real(50), *m = json_string("ros2");
+    st_scene_set(sc, "forces.repulsion.k", k, NULL);
+    st_scene_set(sc, "integrator.method", m, NULL);
+    json_decref(k);
+    json_decref(m);
+    st_error e = {0};
+    st_sim *s = st_sim_new(sc, -1, &e);
+    json_decref(sc);
+    st_sim_run_until(s, 12, &e);
+    json_t *l = st_sim_stats_latest(s);
+    CHECK(json_is_null(json_object_get(l, "warning")), "k = 50, ros2: no warning");
+    json_decref(l);
+    st_sim_free(s);
+    s = preset_run("paper-fill", NULL, 0, 120); /* one sample at 2.97 (t = 66 h), the rest below 0.8 */
+    l = st_sim_stats_latest(s);
+    CHECK(json_is_null(json_object_get(l, "warning")), "paper-fill 120 h: a lone division spike is not flagged");
+    json_decref(l);
+    st_sim_free(s);
+}
+
 int main(void) {
     test_hand();
     test_counts_after_events();
     test_deaths_and_sampling();
+    test_latest_on_a_sample();
+    test_chatter_warning();
     return CHECK_DONE();
 }
