@@ -23,7 +23,7 @@ all: deps $(B)/stratum $(if $(SRV_SRC),$(B)/stratumd) $(B)/bench/cache_probe
 deps:
 	@scripts/deps.sh build
 
-$(B)/%.o: %.c $(wildcard include/stratum/*.h core/*.h server/*.h)
+$(B)/%.o: %.c $(wildcard include/stratum/*.h core/*.h core/cli/*.h server/*.h)
 	@mkdir -p $(dir $@)
 	$(CC) $(CPPFLAGS) $(CFLAGS) -c -o $@ $<
 

@@ -14,28 +14,66 @@ static double num(json_t *o, const char *k) {
     return json_is_number(v) ? json_number_value(v) : NAN;
 }
 
+static void usage(FILE *f) {
+    fputs("usage: stratum bench numerics [--json] [--csv FILE] [--quick] [--scene SCENE] [--hours H]\n"
+          "                              [--case events-off|membrane|both] [--seeds N] [--repeats R] [--no-bias]\n"
+          "The work-precision report (docs/numerics.md): error against run time per integrator, and the dt bias\n"
+          "of the headline statistic. --hours H in (0, 48] sets every case's span; --seeds N in [2, 100] the\n"
+          "bias's seeds; --repeats R in [1, 16] the timed runs per row (wall = their median); --scene a preset or\n"
+          "JSON file instead of the built-in cases; --csv FILE the rows as CSV; --no-bias skips the bias.\n",
+          f);
+}
+
 int cli_bench_numerics(int argc, char **argv) {
     int as_json = 0, quick = 0, bias = 1;
     const char *csv = NULL, *scene_arg = NULL;
     json_t *opt = json_object();
     for (int i = 0; i < argc; i++) {
         const char *a = argv[i];
-        if (!strcmp(a, "--json")) as_json = 1;
+        int takes = !strcmp(a, "--csv") || !strcmp(a, "--scene") || !strcmp(a, "--hours") || !strcmp(a, "--case") ||
+                    !strcmp(a, "--seeds") || !strcmp(a, "--repeats");
+        const char *v = takes && i + 1 < argc ? argv[++i] : NULL;
+        double x;
+        long long n;
+        int bad = 0;
+        if (takes && !v) {
+            fprintf(stderr, "stratum: bench numerics: %s needs a value\n", a);
+            bad = 1;
+        } else if (!strcmp(a, "--json")) as_json = 1;
         else if (!strcmp(a, "--quick")) quick = 1;
         else if (!strcmp(a, "--no-bias")) bias = 0;
-        else if (!strcmp(a, "--csv") && i + 1 < argc) csv = argv[++i];
-        else if (!strcmp(a, "--scene") && i + 1 < argc) scene_arg = argv[++i];
-        else if (!strcmp(a, "--hours") && i + 1 < argc) json_object_set_new(opt, "hours", json_real(atof(argv[++i])));
-        else if (!strcmp(a, "--case") && i + 1 < argc) json_object_set_new(opt, "case", json_string(argv[++i]));
-        else if (!strcmp(a, "--seeds") && i + 1 < argc) json_object_set_new(opt, "seeds", json_integer(atoi(argv[++i])));
-        else if (!strcmp(a, "--repeats") && i + 1 < argc)
-            json_object_set_new(opt, "repeats", json_integer(atoi(argv[++i])));
-        else {
-            fprintf(stderr, "usage: stratum bench numerics [--json] [--csv FILE] [--quick] [--scene SCENE] [--hours H]\n"
-                            "                              [--case events-off|membrane|both] [--seeds N] [--repeats R] [--no-bias]\n");
+        else if (!strcmp(a, "--csv")) csv = v;
+        else if (!strcmp(a, "--scene")) scene_arg = v;
+        else if (!strcmp(a, "--hours")) {
+            if (!(bad = cli_parse_num(a, v, 0, 48, 1, &x))) json_object_set_new(opt, "hours", json_real(x));
+        } else if (!strcmp(a, "--case")) {
+            if (strcmp(v, "events-off") && strcmp(v, "membrane") && strcmp(v, "both")) {
+                fprintf(stderr, "stratum: --case must be events-off, membrane or both, got '%s'\n", v);
+                bad = 1;
+            } else json_object_set_new(opt, "case", json_string(v));
+        } else if (!strcmp(a, "--seeds")) {
+            if (!(bad = cli_parse_int(a, v, 2, 100, &n))) json_object_set_new(opt, "seeds", json_integer(n));
+        } else if (!strcmp(a, "--repeats")) {
+            if (!(bad = cli_parse_int(a, v, 1, 16, &n))) json_object_set_new(opt, "repeats", json_integer(n));
+        } else if (cli_is_help(a)) {
+            usage(stdout);
+            json_decref(opt);
+            return 0;
+        } else {
+            if (cli_is_option(a)) fprintf(stderr, "stratum: bench numerics: unknown option %s\n", a);
+            else fprintf(stderr, "stratum: bench numerics: unexpected argument %s\n", a);
+            usage(stderr);
+            bad = 1;
+        }
+        if (bad) {
             json_decref(opt);
             return 2;
         }
+    }
+    /* The CSV is written after minutes of runs: check where it goes first. */
+    if (csv && cli_check_output("--csv", csv)) {
+        json_decref(opt);
+        return 2;
     }
     json_object_set_new(opt, "quick", json_boolean(quick));
     json_object_set_new(opt, "bias", json_boolean(bias));

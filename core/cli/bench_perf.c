@@ -298,13 +298,23 @@ static int run_base(json_t *snap, int k, double hours, int threads, result *r) {
     return got == (ssize_t)sizeof *r && WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : -1;
 }
 
+static void usage(FILE *f) {
+    fputs("usage: stratum bench perf [--json] [--quick] [--threads N] [--case NAME]... [--from-snapshot FILE]\n"
+          "                          [--hours H]\n"
+          "The performance benchmark (docs/performance.md): the fill, then the filled tissue as a 10 x 10, 40 x 40\n"
+          "and 100 x 100 CD base, on one thread and on N (--threads, 2; at most 64). --case runs only the named\n"
+          "cases (fill, base10, base40, base100, base40_tN, base100_tN); --from-snapshot takes the filled tissue\n"
+          "from a snapshot of the fill (stratum run paper-fill --snapshot-out F); --hours H in (0, 1e4] runs\n"
+          "every base for H simulated hours; --quick, shorter spans; --json, the report as JSON.\n",
+          f);
+}
+
 int cli_bench_perf(int argc, char **argv) {
     int json = 0, quick = 0, threads = 2, ncase = 0;
     double hours_set = 0; /* --hours: every base runs this long */
     const char *from = NULL, *want[8];
     for (int i = 0; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
-        char *end = NULL;
         int takes = !strcmp(a, "--from-snapshot") || !strcmp(a, "--hours") || !strcmp(a, "--case") || !strcmp(a, "--threads");
         if (takes && !v) {
             fprintf(stderr, "stratum: bench perf: %s needs a value\n", a);
@@ -314,12 +324,7 @@ int cli_bench_perf(int argc, char **argv) {
         else if (!strcmp(a, "--quick")) quick = 1;
         else if (!strcmp(a, "--from-snapshot")) from = argv[++i];
         else if (!strcmp(a, "--hours")) {
-            hours_set = strtod(v, &end);
-            if (*end || !(hours_set > 0 && hours_set <= 1e4)) {
-                fprintf(stderr, "stratum: bench perf: --hours must be a number in (0, 1e4], got '%s'\n", v);
-                return 2;
-            }
-            i++;
+            if (cli_parse_num(a, argv[++i], 0, 1e4, 1, &hours_set)) return 2;
         } else if (!strcmp(a, "--case")) {
             if (ncase == 8) {
                 fprintf(stderr, "stratum: bench perf: at most 8 --case\n");
@@ -327,15 +332,16 @@ int cli_bench_perf(int argc, char **argv) {
             }
             want[ncase++] = argv[++i];
         } else if (!strcmp(a, "--threads")) {
-            long t = strtol(v, &end, 10);
-            if (*end || t < 1 || t > 64) {
-                fprintf(stderr, "stratum: bench perf: --threads must be an integer in [1, 64], got '%s'\n", v);
-                return 2;
-            }
+            long long t;
+            if (cli_parse_int(a, argv[++i], 1, 64, &t)) return 2;
             threads = (int)t;
-            i++;
+        } else if (cli_is_help(a)) {
+            usage(stdout);
+            return 0;
         } else {
-            fprintf(stderr, "stratum: bench perf [--json] [--quick] [--threads N] [--case NAME]... [--from-snapshot FILE] [--hours H]\n");
+            if (cli_is_option(a)) fprintf(stderr, "stratum: bench perf: unknown option %s\n", a);
+            else fprintf(stderr, "stratum: bench perf: unexpected argument %s\n", a);
+            usage(stderr);
             return 2;
         }
     }

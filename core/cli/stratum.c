@@ -1,12 +1,17 @@
 /* stratum.c -- the command line: the same engine as the daemon, no server.
  *
  *   stratum run SCENE [--hours H | --steps N] [--seed S] [--set path=value]...
- *               [--dump-cells FILE] [--stats FILE] [--snapshot-out FILE]
- *               [--from-snapshot FILE] [--progress] [--quiet]
+ *               [--dump-cells FILE] [--stats FILE] [--snapshot-out FILE] [--progress] [--quiet]
+ *   stratum run - --from-snapshot FILE [the options above but --seed]
  *   stratum scenes | scene NAME | params | integrators
  *   stratum bench perf [--json] | bench numerics [--json]
+ *
+ * Every option value is checked in full (args.c) and every output path before
+ * the run; a usage error exits 2 naming the option, a failed run 1.
  */
 #include <errno.h>
+#include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -54,8 +59,8 @@ int cli_write_json(const char *path, json_t *j) {
 
 static void usage(FILE *f) {
     fputs("usage: stratum run SCENE [--hours H | --steps N] [--seed S] [--set path=value]...\n"
-          "                  [--dump-cells FILE] [--stats FILE] [--snapshot-out FILE]\n"
-          "                  [--from-snapshot FILE] [--progress] [--quiet]\n"
+          "                  [--dump-cells FILE] [--stats FILE] [--snapshot-out FILE] [--progress] [--quiet]\n"
+          "       stratum run - --from-snapshot FILE [...]  continue a snapshot (see stratum run --help)\n"
           "       stratum scenes              list the preset scenes\n"
           "       stratum scene NAME          print a preset's full JSON\n"
           "       stratum params              the scene parameters (path, type, default, range, doc)\n"
@@ -64,6 +69,7 @@ static void usage(FILE *f) {
           "       stratum beta FILE...        fit beta to saved series (see docs/analysis.md)\n"
           "       stratum bench perf [--json] the performance benchmark\n"
           "       stratum bench numerics [--json] the work-precision report\n"
+          "Every command takes --help.\n"
           "SCENE is a preset name or a JSON file ('-' for stdin). Without --hours or --steps\n"
           "the scene's protocol runs to its end. The final statistics go to stdout as JSON.\n",
           f);
@@ -119,60 +125,75 @@ st_status cli_advance(st_sim *s, double t_target, long nsteps, int show, st_erro
     return rc;
 }
 
+static void usage_run(FILE *f) {
+    fputs("usage: stratum run SCENE [--hours H | --steps N] [--seed S] [--set path=value]...\n"
+          "                  [--dump-cells FILE] [--stats FILE] [--snapshot-out FILE] [--progress] [--quiet]\n"
+          "       stratum run - --from-snapshot FILE [--hours H | --steps N] [--set path=value]... [...]\n"
+          "SCENE is a preset name or a JSON file ('-' for stdin); with --from-snapshot it must be '-'\n"
+          "(the scene is the snapshot's). Without --hours or --steps the scene's protocol runs to its\n"
+          "end; --hours is rounded up to whole steps of the scene's dt. The final statistics go to\n"
+          "stdout as JSON; --dump-cells, --stats and --snapshot-out write the cells, the statistics'\n"
+          "series and a restorable snapshot (their directories are checked before the run).\n",
+          f);
+}
+
 static int cmd_run(int argc, char **argv) {
     const char *scene_arg = NULL, *dump = NULL, *stats = NULL, *snap_out = NULL, *from = NULL;
     double hours = NAN;
-    long steps = -1;
-    long long seed = -1;
+    long long steps = -1, seed = -1;
     int show = isatty(2), quiet = 0;
     json_t *sets = json_array();
     for (int i = 0; i < argc; i++) {
         const char *a = argv[i];
 #define NEXT() (i + 1 < argc ? argv[++i] : (fprintf(stderr, "stratum: %s needs a value\n", a), exit(2), ""))
-        if (!strcmp(a, "--hours")) {
-            char *e;
-            hours = strtod(NEXT(), &e);
-            if (*e || !(hours >= 0) || !isfinite(hours)) {
-                fprintf(stderr, "stratum: --hours must be a non-negative number\n");
-                return 2;
-            }
-        } else if (!strcmp(a, "--steps")) {
-            char *e;
-            steps = strtol(NEXT(), &e, 10);
-            if (*e || steps < 0) {
-                fprintf(stderr, "stratum: --steps must be a non-negative integer\n");
-                return 2;
-            }
-        } else if (!strcmp(a, "--seed")) {
-            char *e;
-            seed = strtoll(NEXT(), &e, 10);
-            if (*e || seed < 0) {
-                fprintf(stderr, "stratum: --seed must be a non-negative integer\n");
-                return 2;
-            }
-        } else if (!strcmp(a, "--set")) json_array_append_new(sets, json_string(NEXT()));
+        int bad = 0;
+        if (!strcmp(a, "--hours")) bad = cli_parse_num(a, NEXT(), 0, DBL_MAX, 0, &hours);
+        else if (!strcmp(a, "--steps")) bad = cli_parse_int(a, NEXT(), 0, LONG_MAX, &steps);
+        else if (!strcmp(a, "--seed")) bad = cli_parse_int(a, NEXT(), 0, LLONG_MAX, &seed);
+        else if (!strcmp(a, "--set")) json_array_append_new(sets, json_string(NEXT()));
         else if (!strcmp(a, "--dump-cells")) dump = NEXT();
         else if (!strcmp(a, "--stats")) stats = NEXT();
         else if (!strcmp(a, "--snapshot-out")) snap_out = NEXT();
         else if (!strcmp(a, "--from-snapshot")) from = NEXT();
         else if (!strcmp(a, "--progress")) show = 1;
         else if (!strcmp(a, "--quiet")) quiet = 1;
-        else if (a[0] == '-' && a[1] == '-') {
-            fprintf(stderr, "stratum: unknown option %s\n", a);
-            usage(stderr);
-            return 2;
+        else if (cli_is_help(a)) {
+            usage_run(stdout);
+            json_decref(sets);
+            return 0;
+        } else if (cli_is_option(a)) {
+            fprintf(stderr, "stratum: run: unknown option %s\n", a);
+            usage_run(stderr);
+            bad = 1;
         } else if (!scene_arg) scene_arg = a;
         else {
-            fprintf(stderr, "stratum: unexpected argument %s\n", a);
+            fprintf(stderr, "stratum: run: unexpected argument %s (the scene is %s)\n", a, scene_arg);
+            bad = 1;
+        }
+        if (bad) {
+            json_decref(sets);
             return 2;
         }
 #undef NEXT
     }
-    if (quiet) show = 0;
     if (!isnan(hours) && steps >= 0) {
         fprintf(stderr, "stratum: give --hours or --steps, not both\n");
+        json_decref(sets);
         return 2;
     }
+    if (from && scene_arg && strcmp(scene_arg, "-")) { /* SCENE '-' or none */
+        fprintf(stderr, "stratum: run: with --from-snapshot the scene comes from the snapshot: give '-' as SCENE, "
+                        "not '%s' (stratum run - --from-snapshot %s)\n", scene_arg, from);
+        json_decref(sets);
+        return 2;
+    }
+    /* Every output path before any work: a bad one must not cost a run. */
+    if ((dump && cli_check_output("--dump-cells", dump)) || (stats && cli_check_output("--stats", stats)) ||
+        (snap_out && cli_check_output("--snapshot-out", snap_out))) {
+        json_decref(sets);
+        return 2;
+    }
+    if (quiet) show = 0;
     st_error err = {0};
     st_sim *s = NULL;
     if (from) {
@@ -204,7 +225,8 @@ static int cmd_run(int argc, char **argv) {
         if (seed >= 0) fprintf(stderr, "stratum: note: --seed is ignored with --from-snapshot (the RNG state is restored)\n");
     } else {
         if (!scene_arg) {
-            usage(stderr);
+            usage_run(stderr);
+            json_decref(sets);
             return 2;
         }
         json_t *scene = cli_load_scene(scene_arg, &err);
@@ -214,7 +236,8 @@ static int cmd_run(int argc, char **argv) {
         json_array_foreach(sets, i, v) if (st_scene_set_arg(scene, json_string_value(v), &err)) return cli_fail("--set", &err);
         s = st_sim_new(scene, seed, &err);
         json_decref(scene);
-        if (!s) return cli_fail("scene", &err);
+        /* The seed's range is the engine's: name --seed when it is the one refused. */
+        if (!s) return cli_fail(seed >= 0 && !strcmp(err.field, "seed") ? "--seed" : "scene", &err);
     }
     json_decref(sets);
     double target = isnan(hours) ? st_sim_end_time(s) : st_sim_time(s) + hours;
@@ -225,9 +248,16 @@ static int cmd_run(int argc, char **argv) {
     }
     if (!isnan(hours) && target > st_sim_end_time(s) + 1e-9)
         fprintf(stderr, "stratum: note: the protocol ends at t = %g h, before the requested %g h\n", st_sim_end_time(s), target);
+    else if (!isnan(hours) && !quiet) {
+        /* cli_advance steps whole steps of dt until t reaches the target: say so when it overshoots. */
+        double dt = st_sim_dt(s), n = ceil(hours / dt - 1e-9);
+        if (n * dt - hours > 1e-9 * fmax(1, hours))
+            fprintf(stderr, "stratum: note: --hours %g is not a whole number of steps of dt = %g h; the run is rounded "
+                            "up to %.0f steps (t = %.6g h)\n", hours, dt, n, st_sim_time(s) + n * dt);
+    }
     double wall = 0;
     long cellsteps = 0;
-    st_status rc = cli_advance(s, target, steps, show, &err, &wall, &cellsteps);
+    st_status rc = cli_advance(s, target, (long)steps, show, &err, &wall, &cellsteps);
     int code = 0;
     if (rc) code = cli_fail(rc == ST_ERR_UNSTABLE ? "unstable" : st_status_name(rc), &err);
     /* Outputs are written even after a failure: they hold the last good state. */
@@ -260,22 +290,55 @@ static int cmd_run(int argc, char **argv) {
     return code;
 }
 
+/* The arguments of a command that takes at most npos operands and no options:
+ * --help prints its usage line to stdout. Returns -1 when they are fine, else
+ * the exit code. */
+static int plain_args(const char *cmd, const char *line, int npos, int argc, char **argv) {
+    for (int i = 0; i < argc; i++)
+        if (cli_is_help(argv[i])) {
+            printf("usage: stratum %s\n", line);
+            return 0;
+        }
+    for (int i = 0; i < argc; i++) {
+        if (cli_is_option(argv[i])) fprintf(stderr, "stratum: %s: unknown option %s\n", cmd, argv[i]);
+        else if (i >= npos) fprintf(stderr, "stratum: %s: unexpected argument %s\n", cmd, argv[i]);
+        else continue;
+        fprintf(stderr, "usage: stratum %s\n", line);
+        return 2;
+    }
+    return -1;
+}
+
+static void usage_bench(FILE *f) {
+    fputs("usage: stratum bench perf [--json] [--quick] [--threads N] [--case NAME]... [--from-snapshot FILE]\n"
+          "                          [--hours H]\n"
+          "       stratum bench numerics [--json] [--csv FILE] [--quick] [--scene SCENE] [--hours H] [--case C]\n"
+          "                              [--seeds N] [--repeats R] [--no-bias]\n"
+          "`stratum bench perf --help` and `stratum bench numerics --help` describe each.\n",
+          f);
+}
+
 int main(int argc, char **argv) {
-    if (argc < 2 || !strcmp(argv[1], "--help") || !strcmp(argv[1], "-h") || !strcmp(argv[1], "help")) {
+    if (argc < 2 || cli_is_help(argv[1]) || !strcmp(argv[1], "help")) {
         usage(argc < 2 ? stderr : stdout);
         return argc < 2 ? 2 : 0;
     }
     const char *cmd = argv[1];
+    int rc;
     if (!strcmp(cmd, "--version")) {
         puts(ST_VERSION);
         return 0;
     }
     if (!strcmp(cmd, "run")) return cmd_run(argc - 2, argv + 2);
     if (!strcmp(cmd, "scenes")) {
+        rc = plain_args(cmd, "scenes    (the preset scenes, one a line)", 0, argc - 2, argv + 2);
+        if (rc >= 0) return rc;
         for (const char *const *n = st_scene_preset_names(); *n; n++) puts(*n);
         return 0;
     }
     if (!strcmp(cmd, "scene")) {
+        rc = plain_args(cmd, "scene NAME    (a preset's full JSON; see `stratum scenes`)", 1, argc - 2, argv + 2);
+        if (rc >= 0) return rc;
         if (argc < 3) {
             fprintf(stderr, "stratum: scene needs a NAME (see `stratum scenes`)\n");
             return 2;
@@ -292,6 +355,9 @@ int main(int argc, char **argv) {
         return 0;
     }
     if (!strcmp(cmd, "params")) {
+        rc = plain_args(cmd, "params    (every scene parameter: path, type, default, range, doc; JSON)", 0, argc - 2,
+                        argv + 2);
+        if (rc >= 0) return rc;
         json_t *p = st_scene_params_json();
         char *out = json_dumps(p, JSON_INDENT(2));
         puts(out);
@@ -299,13 +365,22 @@ int main(int argc, char **argv) {
         json_decref(p);
         return 0;
     }
-    if (!strcmp(cmd, "integrators")) return cli_integrators();
+    if (!strcmp(cmd, "integrators")) {
+        rc = plain_args(cmd, "integrators    (the integrators a scene can name)", 0, argc - 2, argv + 2);
+        if (rc >= 0) return rc;
+        return cli_integrators();
+    }
     if (!strcmp(cmd, "sweep")) return cli_sweep(argc - 2, argv + 2);
     if (!strcmp(cmd, "beta")) return cli_beta(argc - 2, argv + 2);
     if (!strcmp(cmd, "bench")) {
         if (argc >= 3 && !strcmp(argv[2], "perf")) return cli_bench_perf(argc - 3, argv + 3);
         if (argc >= 3 && !strcmp(argv[2], "numerics")) return cli_bench_numerics(argc - 3, argv + 3);
-        fprintf(stderr, "stratum: bench perf|numerics [--json]\n");
+        if (argc >= 3 && cli_is_help(argv[2])) {
+            usage_bench(stdout);
+            return 0;
+        }
+        if (argc >= 3) fprintf(stderr, "stratum: bench: unknown benchmark '%s'\n", argv[2]);
+        usage_bench(stderr);
         return 2;
     }
     fprintf(stderr, "stratum: unknown command '%s'\n", cmd);

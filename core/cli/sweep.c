@@ -21,6 +21,8 @@
  * hooks are the #ifdef ST_MPI blocks; without ST_MPI nothing changes.
  */
 #include <errno.h>
+#include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -37,6 +39,8 @@
 #ifdef ST_MPI
 #include "mpi_cli.h"
 #endif
+
+enum { MAX_SEEDS = 1000000, MAX_THREADS = 4096 }; /* --seeds, --threads */
 
 /* ----- reporting (shared by sweep and beta) --------------------------------- */
 
@@ -78,18 +82,24 @@ static void print_report(FILE *f, const char *label, const st_beta_report *r, in
             S->status, S->iterations, i, S->cells, S->losses, S->survivors, S->boot_failed);
 }
 
+/* The options shared by sweep and beta: 1 when a is one (taken), 0 when not,
+ * -1 after a message naming it (a bad or missing value). */
 static int parse_beta_opt(const char *a, int argc, char **argv, int *i, st_beta_options *o) {
-    char *e;
-    if (!strcmp(a, "--bootstrap") && *i + 1 < argc) {
-        long v = strtol(argv[++*i], &e, 10);
-        if (*e || v < 0 || v > 1000000) return -1;
+    int boot = !strcmp(a, "--bootstrap"), seed = !strcmp(a, "--boot-seed");
+    if ((boot || seed) && *i + 1 >= argc) {
+        fprintf(stderr, "stratum: %s needs a value\n", a);
+        return -1;
+    }
+    if (boot) {
+        long long v;
+        if (cli_parse_int(a, argv[++*i], 0, 1000000, &v)) return -1;
         o->bootstrap = (int)v;
         return 1;
     }
-    if (!strcmp(a, "--boot-seed") && *i + 1 < argc) {
-        unsigned long v = strtoul(argv[++*i], &e, 10);
-        if (*e) return -1;
-        o->rng_seed = v;
+    if (seed) {
+        unsigned long long v;
+        if (cli_parse_uint(a, argv[++*i], ULONG_MAX, &v)) return -1;
+        o->rng_seed = (unsigned long)v;
         return 1;
     }
     if (!strcmp(a, "--interval")) {
@@ -528,35 +538,25 @@ int cli_sweep(int argc, char **argv) {
     int nv = 0, nvf = 0;
     for (int i = 0; i < argc; i++) {
         const char *a = argv[i];
-        char *e;
         int pr = parse_beta_opt(a, argc, argv, &i, &bo);
         if (pr < 0) {
-            fprintf(stderr, "stratum: bad value for %s\n", a);
             json_decref(sets);
             return 2;
         }
         if (pr) continue;
 #define NEXT() (i + 1 < argc ? argv[++i] : (fprintf(stderr, "stratum: %s needs a value\n", a), exit(2), ""))
-        if (!strcmp(a, "--seeds")) {
-            nseeds = strtol(NEXT(), &e, 10);
-            if (*e || nseeds < 1) {
-                fprintf(stderr, "stratum: --seeds must be a positive integer\n");
+        long long n;
+        if (!strcmp(a, "--seeds") || !strcmp(a, "--threads")) {
+            if (cli_parse_int(a, NEXT(), 1, a[2] == 's' ? MAX_SEEDS : MAX_THREADS, &n)) {
                 json_decref(sets);
-            return 2;
+                return 2;
             }
+            if (a[2] == 's') nseeds = (long)n;
+            else threads = (long)n;
         } else if (!strcmp(a, "--first-seed")) {
-            first = strtoll(NEXT(), &e, 10);
-            if (*e || first < 0) {
-                fprintf(stderr, "stratum: --first-seed must be a non-negative integer\n");
+            if (cli_parse_int(a, NEXT(), 0, LLONG_MAX, &first)) {
                 json_decref(sets);
-            return 2;
-            }
-        } else if (!strcmp(a, "--threads")) {
-            threads = strtol(NEXT(), &e, 10);
-            if (*e || threads < 1) {
-                fprintf(stderr, "stratum: --threads must be a positive integer\n");
-                json_decref(sets);
-            return 2;
+                return 2;
             }
         } else if (!strcmp(a, "--set")) json_array_append_new(sets, json_string(NEXT()));
         else if (!strcmp(a, "--vary") || !strcmp(a, "--vary-fill")) {
@@ -574,12 +574,12 @@ int cli_sweep(int argc, char **argv) {
         else if (!strcmp(a, "--out")) out_path = NEXT();
         else if (!strcmp(a, "--progress")) show = 1;
         else if (!strcmp(a, "--quiet")) show = 0;
-        else if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+        else if (cli_is_help(a)) {
             usage_sweep(stdout);
             json_decref(sets);
             return 0;
-        } else if (a[0] == '-' && a[1] == '-') {
-            fprintf(stderr, "stratum: unknown option %s\n", a);
+        } else if (cli_is_option(a)) {
+            fprintf(stderr, "stratum: sweep: unknown option %s\n", a);
             usage_sweep(stderr);
             json_decref(sets);
             return 2;
@@ -593,6 +593,18 @@ int cli_sweep(int argc, char **argv) {
     }
     if (!scene_arg || nseeds < 1) {
         usage_sweep(stderr);
+        json_decref(sets);
+        return 2;
+    }
+    if (first > LLONG_MAX - (nseeds - 1)) {
+        fprintf(stderr, "stratum: --first-seed %lld with --seeds %ld runs past the largest seed (%lld)\n", first,
+                nseeds, LLONG_MAX);
+        json_decref(sets);
+        return 2;
+    }
+    /* Every output path before any work: a bad one must not cost a sweep. */
+    if ((out_path && cli_check_output("--out", out_path)) ||
+        (snap_dir && cli_check_output_dir("--fill-snapshot-dir", snap_dir))) {
         json_decref(sets);
         return 2;
     }
@@ -629,8 +641,17 @@ int cli_sweep(int argc, char **argv) {
     w.first_seed = first;
     w.snap_dir = snap_dir;
     w.direct = w.R == 1 && json_object_size(json_array_get(overs, 0)) == 0;
-    st_sim *probe = st_sim_new(scene, first, &err);
-    if (!probe) return cli_fail("scene", &err);
+    /* The seeds' range is the engine's (the scene's "seed"): try the first and the last. */
+    st_sim *probe = nseeds > 1 ? st_sim_new(scene, first + nseeds - 1, &err) : NULL;
+    if (nseeds > 1 && !probe) {
+        if (strcmp(err.field, "seed")) return cli_fail("scene", &err);
+        fprintf(stderr, "stratum: --first-seed %lld with --seeds %ld: the last seed, %lld: %s\n", first, nseeds,
+                first + nseeds - 1, err.message);
+        return 2;
+    }
+    st_sim_free(probe);
+    probe = st_sim_new(scene, first, &err);
+    if (!probe) return cli_fail(strcmp(err.field, "seed") ? "scene" : "--first-seed", &err);
     json_t *eff = st_sim_scene_json(probe);
     json_t *phases = json_object_get(eff, "phases");
     w.t_rel = json_array_size(phases) >= 2 ? json_number_value(json_object_get(json_array_get(phases, 0), "hours")) : 0;
@@ -879,21 +900,18 @@ int cli_beta(int argc, char **argv) {
     for (int i = 0; i < argc; i++) {
         const char *a = argv[i];
         int pr = parse_beta_opt(a, argc, argv, &i, &bo);
-        if (pr < 0) {
-            fprintf(stderr, "stratum: bad value for %s\n", a);
-            return 2;
-        }
+        if (pr < 0) return 2;
         if (pr) continue;
         if (!strcmp(a, "--json")) json_out = 1;
-        else if (!strcmp(a, "--t0") && i + 1 < argc) {
-            char *e;
-            t0 = strtod(argv[++i], &e);
-            if (*e) {
-                fprintf(stderr, "stratum: --t0 must be a number\n");
+        else if (!strcmp(a, "--t0")) {
+            if (i + 1 >= argc) {
+                fprintf(stderr, "stratum: --t0 needs a value\n");
                 return 2;
             }
-        } else if (!strcmp(a, "--help") || !strcmp(a, "-h") || (a[0] == '-' && a[1] == '-')) {
-            FILE *f = strcmp(a, "--help") && strcmp(a, "-h") ? stderr : stdout;
+            if (cli_parse_num(a, argv[++i], -DBL_MAX, DBL_MAX, 0, &t0)) return 2;
+        } else if (cli_is_help(a) || cli_is_option(a)) {
+            FILE *f = cli_is_help(a) ? stdout : stderr;
+            if (f == stderr) fprintf(stderr, "stratum: beta: unknown option %s\n", a);
             fputs("usage: stratum beta FILE... [--t0 T] [--bootstrap B] [--boot-seed S] [--interval] [--json]\n"
                   "FILE is the --out JSON of `stratum sweep` (every parameter set is fitted) or\n"
                   "{\"t\": [...], \"series\": [[...per seed...], ...]} with t in hours after the release;\n"
@@ -901,6 +919,10 @@ int cli_beta(int argc, char **argv) {
                   f);
             return f == stdout ? 0 : 2;
         } else if (nfiles < 256) files[nfiles++] = a;
+        else {
+            fprintf(stderr, "stratum: beta: at most 256 FILEs, got more (%s)\n", a);
+            return 2;
+        }
     }
     if (!nfiles) {
         fprintf(stderr, "stratum: beta needs at least one FILE (see stratum beta --help)\n");

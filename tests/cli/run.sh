@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Black-box tests of `stratum sweep` and `stratum beta` on a short protocol:
-# paper-base with a 24 h fill and a 24 h release, 3 seeds. Prints TAP lines.
+# paper-base with a 24 h fill and a 24 h release, 3 seeds; of `bench perf`;
+# and of the command line's usage errors (option values, output paths, --help,
+# --from-snapshot's SCENE, --hours rounded to whole steps). Prints TAP lines.
 # STRATUM=path/to/stratum overrides the binary (default build/stratum).
 set -u
 cd "$(dirname "$0")/../.."
@@ -109,4 +111,117 @@ a, b, c = (open(f, "rb").read() for f in sys.argv[1:4])
 n = len(json.loads(a)["cells"])
 sys.exit(0 if a == b == c and n > 100 else 1)
 PY
+
+# ----- usage errors: refused at once (exit 2), naming the option -----------------
+# rc_err WHAT RC PATTERN CMD...: CMD exits RC within 20 s and its stderr matches PATTERN (grep -E).
+rc_err() {
+  local what=$1 want=$2 pat=$3; shift 3
+  timeout 20 "$@" </dev/null >"$tmp/rc.out" 2>"$tmp/rc.err"
+  local rc=$?
+  if [ $rc -eq "$want" ] && grep -qE -- "$pat" "$tmp/rc.err"; then ok "$what"
+  else nok "$what (exit $rc; stderr: $(head -c 300 "$tmp/rc.err"))"; fi
+}
+
+# Output paths are checked before the run: nothing is run and nothing written.
+mkdir -p "$tmp/out"
+rc_err "run: a --dump-cells in a missing directory is refused before the run (2), naming option and path" 2 \
+  "--dump-cells /nonexistent/d/c.json" "$bin" run paper-fill --hours 100 --dump-cells /nonexistent/d/c.json \
+  --stats "$tmp/out/st.json" --snapshot-out "$tmp/out/sn.json" --quiet
+check "run: ... and writes none of the other outputs, nor the final statistics" \
+  bash -c "[ ! -e '$tmp/out/st.json' ] && [ ! -e '$tmp/out/sn.json' ] && [ ! -s '$tmp/rc.out' ]"
+rc_err "run: a --stats that is a directory is refused (2) naming it" 2 "--stats $tmp/out.*directory" \
+  "$bin" run paper-fill --hours 100 --stats "$tmp/out" --quiet
+rc_err "run: a --snapshot-out in a missing directory is refused (2) naming it" 2 "--snapshot-out $tmp/nodir/s.json" \
+  "$bin" run paper-fill --hours 100 --snapshot-out "$tmp/nodir/s.json" --quiet
+rc_err "sweep: an --out in a missing directory is refused before any seed runs (2)" 2 "--out /nonexistent/x.json" \
+  "$bin" sweep paper-base --seeds 3 --threads 1 --set "$P" --out /nonexistent/x.json --quiet
+check "sweep: ... and prints no report" [ ! -s "$tmp/rc.out" ]
+rc_err "sweep: a --fill-snapshot-dir under a missing directory is refused (2)" 2 \
+  "--fill-snapshot-dir /nonexistent/a/b" \
+  "$bin" sweep paper-base --seeds 3 --threads 1 --set "$P" --fill-snapshot-dir /nonexistent/a/b --quiet
+rc_err "bench numerics: a --csv in a missing directory is refused before the runs (2)" 2 "--csv /nonexistent/x.csv" \
+  "$bin" bench numerics --quick --csv /nonexistent/x.csv
+"$bin" run paper-base --steps 2 --stats "$tmp/out/st.json" --snapshot-out "$tmp/out/base.json" --quiet >/dev/null 2>&1
+check "run: good output paths are still written at the end" [ -s "$tmp/out/st.json" -a -s "$tmp/out/base.json" ]
+
+# Numbers: empty strings, trailing garbage, overflow and out-of-range values.
+big=99999999999999999999999
+while IFS='|' read -r opt val rest; do
+  # shellcheck disable=SC2086
+  rc_err "$rest $opt '$val' is a usage error (2) naming the option" 2 "^stratum: ${opt} must be .*got '" \
+    "$bin" $rest "$opt" "$val"
+done <<NUMBERS
+--hours||run paper-base --quiet
+--hours|1h|run paper-base --quiet
+--steps||run paper-base --quiet
+--steps|$big|run paper-base --quiet
+--steps|1.5|run paper-base --quiet
+--steps|-1|run paper-base --quiet
+--seed||run paper-base --steps 1 --quiet
+--seed|$big|run paper-base --steps 1 --quiet
+--seed|7x|run paper-base --steps 1 --quiet
+--first-seed||sweep paper-base --seeds 2 --quiet
+--first-seed|$big|sweep paper-base --seeds 2 --quiet
+--seeds||sweep paper-base --quiet
+--seeds|$big|sweep paper-base --quiet
+--threads||sweep paper-base --seeds 2 --quiet
+--threads|$big|sweep paper-base --seeds 2 --quiet
+--bootstrap||sweep paper-base --seeds 2 --quiet
+--boot-seed|-1|sweep paper-base --seeds 2 --quiet
+--boot-seed|$big|sweep paper-base --seeds 2 --quiet
+--t0||beta $tmp/simple.json
+--bootstrap|$big|beta $tmp/simple.json
+--hours||bench perf
+--threads||bench perf
+--threads|$big|bench perf
+--hours||bench numerics --quick
+--hours|abc|bench numerics --quick
+--seeds||bench numerics --quick
+--repeats|$big|bench numerics --quick
+NUMBERS
+
+# --from-snapshot takes its scene from the snapshot: SCENE must be '-'.
+rc_err "run: a scene name with --from-snapshot is a usage error (2) saying to give '-'" 2 "give '-' as SCENE" \
+  "$bin" run nonexistent-scene --from-snapshot "$tmp/out/base.json" --steps 1
+rc_err "run: even a real preset with --from-snapshot is refused (2)" 2 "give '-' as SCENE.*paper-base" \
+  "$bin" run paper-base --from-snapshot "$tmp/out/base.json" --steps 1
+"$bin" run - --from-snapshot "$tmp/out/base.json" --steps 1 --quiet </dev/null >"$tmp/fs.json" 2>"$tmp/fs.err"
+check "run - --from-snapshot continues the snapshot (exit 0, one step on from t = 2 dt)" py "$tmp/fs.json" <<'PY'
+import json, sys
+sys.exit(0 if abs(json.load(open(sys.argv[1]))["t"] - 3 / 120) < 1e-9 else 1)
+PY
+"$bin" run --from-snapshot "$tmp/out/base.json" --steps 1 --quiet </dev/null >"$tmp/fs2.json" 2>"$tmp/fs2.err"
+check "run --from-snapshot without a SCENE continues it too (t = 3 dt)" py "$tmp/fs2.json" <<'PY'
+import json, sys
+sys.exit(0 if abs(json.load(open(sys.argv[1]))["t"] - 3 / 120) < 1e-9 else 1)
+PY
+
+# --help on every command: its usage on stdout, exit 0.
+for c in run sweep beta scenes scene params integrators bench "bench perf" "bench numerics"; do
+  for h in --help -h; do
+    # shellcheck disable=SC2086
+    timeout 20 "$bin" $c $h </dev/null >"$tmp/h.out" 2>"$tmp/h.err"
+    rc=$?
+    check "$c $h prints its usage to stdout and exits 0" \
+      bash -c "[ $rc -eq 0 ] && grep -q '^usage: ' '$tmp/h.out' && [ ! -s '$tmp/h.err' ]"
+  done
+done
+# Unknown options are named; commands without operands refuse extra arguments.
+for c in "run paper-base" "sweep paper-base --seeds 2" "beta $tmp/simple.json" "bench perf" "bench numerics" params; do
+  # shellcheck disable=SC2086
+  rc_err "$c --bogus is a usage error (2) naming the option" 2 "unknown option --bogus" "$bin" $c --bogus
+done
+for c in scenes params integrators "scene paper-base"; do
+  # shellcheck disable=SC2086
+  rc_err "$c with an extra argument is a usage error (2) naming it" 2 "unexpected argument extra" "$bin" $c extra more
+done
+
+# --hours that is not a whole number of steps (dt = 1/120 h) says how it is rounded, once.
+"$bin" run paper-base --hours 0.01 >/dev/null 2>"$tmp/r.err"
+check "run --hours 0.01 notes, once, that it runs 2 steps to t = 0.0166667 h" \
+  bash -c "[ \$(grep -c 'note: --hours 0.01 .*rounded up to 2 steps (t = 0.0166667 h)' '$tmp/r.err') -eq 1 ]"
+"$bin" run paper-base --hours 0.01 --quiet >/dev/null 2>"$tmp/r2.err"
+check "run --hours 0.01 --quiet prints no note" [ ! -s "$tmp/r2.err" ]
+"$bin" run paper-base --hours 0.025 >/dev/null 2>"$tmp/r3.err"
+check "run --hours 0.025 (3 whole steps) prints no note" bash -c "! grep -q 'rounded' '$tmp/r3.err'"
 [ $fails -eq 0 ]
