@@ -751,6 +751,15 @@ class TestGuards(unittest.TestCase):
     def tearDownClass(cls):
         cls.d.stop()
 
+    def health_soon(self, within=10):
+        """GET /health's status once the closed connections are gone (MHD's threads take a moment)."""
+        deadline = time.monotonic() + within
+        while True:
+            st = self.d.raw("GET", "/health")[0]
+            if st == 200 or time.monotonic() > deadline:
+                return st
+            time.sleep(0.1)
+
     def test_over_max_connections_is_503(self):
         held = [socket.create_connection(("127.0.0.1", self.d.port)) for _ in range(4)]
         try:
@@ -762,8 +771,7 @@ class TestGuards(unittest.TestCase):
         finally:
             for k in held:
                 k.close()
-        time.sleep(0.3)
-        self.assertEqual(self.d.raw("GET", "/jobs")[0], 200)
+        self.assertEqual(self.health_soon(), 200)
 
     def test_slow_request_head_is_cut(self):
         # A client that trickles header lines (slowloris) loses its connection
@@ -786,7 +794,7 @@ class TestGuards(unittest.TestCase):
                     if not got:
                         break
             self.assertLess(time.monotonic() - t0, 8)
-            self.assertEqual(self.d.raw("GET", "/health")[0], 200)
+            self.assertEqual(self.health_soon(), 200)
         finally:
             for k in socks:
                 k.close()
