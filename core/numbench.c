@@ -180,7 +180,9 @@ static json_t *run_json(const run_t *r) {
 }
 
 /* Cost (wall s and evals) of a method at RMS error target, by log-log
- * interpolation between its rows bracketing the target; NAN if none. */
+ * interpolation between its rows bracketing the target, the cheapest
+ * bracket of each chosen on its own (the evals from the rows' evals and
+ * errors alone, so they do not follow the wall times' noise); NAN if none. */
 static void cost_at(const run_t *r, int nr, const char *method, double target, double *wall, double *evals) {
     *wall = *evals = NAN;
     for (int a = 0; a < nr; a++) {
@@ -191,10 +193,8 @@ static void cost_at(const run_t *r, int nr, const char *method, double target, d
             double f = log(target / r[a].rms) / log(r[b].rms / r[a].rms);
             double wv = exp(log(r[a].wall) + f * (log(r[b].wall) - log(r[a].wall)));
             double ev = exp(log((double)r[a].evals) + f * (log((double)r[b].evals) - log((double)r[a].evals)));
-            if (!(wv >= *wall)) { /* the cheapest bracket */
-                *wall = wv;
-                *evals = ev;
-            }
+            if (!(wv >= *wall)) *wall = wv; /* the cheapest bracket, by each measure */
+            if (!(ev >= *evals)) *evals = ev;
         }
     }
 }

@@ -150,19 +150,23 @@ export class Client {
     const body = { ...rest, wait };
     if (hours !== undefined) body.hours = hours;
     if (steps !== undefined) body.steps = steps;
-    return this.post(`/jobs/${enc(id)}/step`, body, wait ? { timeoutMs: Math.max(this.timeoutMs, 600000) } : {});
+    return this.post(`/jobs/${enc(id)}/step`, body, this._waitOpts(wait));
   }
   /** POST /jobs/{id}/run {until_hours}; without it the scene's protocol runs to its end. */
-  run(id, { until_hours, untilHours, ...rest } = {}) {
-    const body = { ...rest };
+  run(id, { until_hours, untilHours, wait = false, ...rest } = {}) {
+    const body = { ...rest, wait };
     const u = until_hours ?? untilHours;
     if (u !== undefined) body.until_hours = u;
-    return this.post(`/jobs/${enc(id)}/run`, body);
+    return this.post(`/jobs/${enc(id)}/run`, body, this._waitOpts(wait));
   }
   /** POST /jobs/{id}/pause (takes effect at the next step boundary). */
   pause(id) { return this.post(`/jobs/${enc(id)}/pause`); }
-  /** POST /jobs/{id}/resume. */
-  resume(id) { return this.post(`/jobs/${enc(id)}/resume`); }
+  /** POST /jobs/{id}/resume {wait}; wait: true blocks until the job stops again. */
+  resume(id, { wait = false, ...rest } = {}) {
+    return this.post(`/jobs/${enc(id)}/resume`, { ...rest, wait }, this._waitOpts(wait));
+  }
+  /** A waiting call's request options: a timeout of at least 10 minutes. */
+  _waitOpts(wait) { return wait ? { timeoutMs: Math.max(this.timeoutMs, 600000) } : {}; }
   /** GET /jobs/{id}/stats[?since=T] -> {latest, series, height_at_m_end}. */
   stats(id, { since } = {}) { return this.get(`/jobs/${enc(id)}/stats`, { since }); }
   /** GET /jobs/{id}/cells -> {t, cells: [{id, type, x, y, z, age, attached}]}. */

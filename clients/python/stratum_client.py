@@ -3,7 +3,9 @@
 Standard library only (urllib, json). Every method returns the decoded JSON
 reply; any non-2xx answer raises StratumError(status, code, message, field)
 with the API's stable error code ("bad_field", "unknown_job", ...).
-Transport failures raise StratumError with status 0 and code "network".
+Transport failures raise StratumError with status 0 and code "network"
+("timeout" when the request timed out, as in the JavaScript client). A call
+with wait=True gets a request timeout of at least an hour.
 
     from stratum_client import Client
     c = Client("http://127.0.0.1:8750", token=None)
@@ -38,7 +40,11 @@ class Client:
 
     def __init__(self, base_url="http://127.0.0.1:8750", token=None, timeout=30.0):
         self.base_url = base_url.rstrip("/")
-        self.token = token
+        # A token read from a file keeps its newline: stripped (a header cannot hold it).
+        self.token = token.strip() if isinstance(token, str) else token
+        if self.token is not None and (not isinstance(self.token, str) or any(ord(ch) < 33 for ch in self.token)):
+            raise StratumError(0, "bad_token", "the token must be a string without spaces or control characters",
+                               "token")
         self.timeout = timeout
 
     # ---- transport ---------------------------------------------------------
@@ -71,7 +77,8 @@ class Client:
             raise StratumError(e.code, err.get("code", f"http_{e.code}"),
                                err.get("message", e.reason), err.get("field"), doc) from None
         except (urllib.error.URLError, OSError) as e:
-            raise StratumError(0, "network", f"{method} {path}: {e}") from None
+            timed_out = isinstance(e, TimeoutError) or isinstance(getattr(e, "reason", None), TimeoutError)
+            raise StratumError(0, "timeout" if timed_out else "network", f"{method} {path}: {e}") from None
         if raw:
             return payload
         return json.loads(payload) if payload else None
@@ -150,9 +157,10 @@ class Client:
         """POST /jobs/{id}/pause: returns once the job has stopped at a step boundary."""
         return self._post(f"/jobs/{self._q(job_id)}/pause")
 
-    def resume(self, job_id, wait=False):
-        """POST /jobs/{id}/resume."""
-        return self._post(f"/jobs/{self._q(job_id)}/resume", {"wait": bool(wait)})
+    def resume(self, job_id, wait=False, timeout=None):
+        """POST /jobs/{id}/resume; wait blocks until the job stops again."""
+        return self._post(f"/jobs/{self._q(job_id)}/resume", {"wait": bool(wait)},
+                          timeout=timeout or (max(self.timeout, 3600) if wait else None))
 
     def stats(self, job_id, since=None):
         """GET /jobs/{id}/stats[?since=T] -> {"latest", "series", "height_at_m_end"}."""

@@ -392,6 +392,21 @@ class TestJobEdges(Base):
         k = self.job("relax")
         self.assertGreater(self.c.job(k["id"])["progress"]["steps_left"], 0)
 
+    def test_client_waits_and_timeouts(self):
+        self.assertEqual(Client(D.base, token="tok\n").token, "tok")  # as read from a token file
+        with self.assertRaises(StratumError):
+            Client(D.base, token="a b")
+        short = Client(D.base, timeout=1)
+        j = self.job("relax", set={"hours": 1e6})
+        threading.Timer(2.0, lambda: self.c.pause(j["id"])).start()
+        t0 = time.monotonic()
+        self.assertEqual(short.resume(j["id"], wait=True)["state"], "paused")  # beyond its 1 s timeout
+        self.assertGreater(time.monotonic() - t0, 1.5)
+        with self.assertRaises(StratumError) as cm:
+            short.step(j["id"], steps=10 ** 9, wait=True, timeout=0.3)
+        self.assertEqual((cm.exception.status, cm.exception.code), (0, "timeout"))
+        self.c.pause(j["id"])
+
     def test_bench_created_is_unix_time(self):
         st, _, data = D.raw("POST", "/bench/numerics",
                             json.dumps({"scene": "relax", "quick": True, "bias": False, "hours": 0.05}),

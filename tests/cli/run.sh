@@ -224,4 +224,17 @@ check "run --hours 0.01 notes, once, that it runs 2 steps to t = 0.0166667 h" \
 check "run --hours 0.01 --quiet prints no note" [ ! -s "$tmp/r2.err" ]
 "$bin" run paper-base --hours 0.025 >/dev/null 2>"$tmp/r3.err"
 check "run --hours 0.025 (3 whole steps) prints no note" bash -c "! grep -q 'rounded' '$tmp/r3.err'"
+# The work-precision report's cost at an error target in evaluations is the
+# same in every run (it follows the rows' evals and errors, not wall times).
+for k in 1 2 3; do
+  "$bin" bench numerics --json --quick --scene relax --hours 0.5 --no-bias >"$tmp/nb$k.json" 2>/dev/null
+done
+check "bench numerics: the evals at RMS 1e-4 are the same in three runs" py "$tmp/nb1.json" "$tmp/nb2.json" "$tmp/nb3.json" <<'PY'
+import json, sys
+def ev(f):
+    cost = json.load(open(f))["cases"][0]["at_rms_1e-4"]["cost"]
+    return {m: c["evals"] for m, c in cost.items()}
+a = [ev(f) for f in sys.argv[1:]]
+sys.exit(0 if a[0] == a[1] == a[2] and any(v is not None for v in a[0].values()) else 1)
+PY
 [ $fails -eq 0 ]
