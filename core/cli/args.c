@@ -85,6 +85,20 @@ static void dir_of(const char *path, char *b, size_t n) {
     else snprintf(b, n, "%.*s", (int)(slash - path), path);
 }
 
+/* 0 when dir (where path is to be made) exists and can be written into. */
+static int dir_usable(const char *opt, const char *path, const char *dir) {
+    struct stat st;
+    if (stat(dir, &st) || !S_ISDIR(st.st_mode)) {
+        fprintf(stderr, "stratum: %s %s: the directory %s does not exist\n", opt, path, dir);
+        return -1;
+    }
+    if (access(dir, W_OK | X_OK)) {
+        fprintf(stderr, "stratum: %s %s: the directory %s is not writable: %s\n", opt, path, dir, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
 int cli_check_output(const char *opt, const char *path) {
     struct stat st;
     char dir[4096];
@@ -108,15 +122,7 @@ int cli_check_output(const char *opt, const char *path) {
         return -1;
     }
     dir_of(path, dir, sizeof dir);
-    if (stat(dir, &st) || !S_ISDIR(st.st_mode)) {
-        fprintf(stderr, "stratum: %s %s: the directory %s does not exist\n", opt, path, dir);
-        return -1;
-    }
-    if (access(dir, W_OK | X_OK)) {
-        fprintf(stderr, "stratum: %s %s: the directory %s is not writable: %s\n", opt, path, dir, strerror(errno));
-        return -1;
-    }
-    return 0;
+    return dir_usable(opt, path, dir);
 }
 
 int cli_check_output_dir(const char *opt, const char *path) {
@@ -146,15 +152,7 @@ int cli_check_output_dir(const char *opt, const char *path) {
     snprintf(trimmed, sizeof trimmed, "%s", path);
     for (size_t n = strlen(trimmed); n > 1 && trimmed[n - 1] == '/'; n--) trimmed[n - 1] = 0;
     dir_of(trimmed, dir, sizeof dir);
-    if (stat(dir, &st) || !S_ISDIR(st.st_mode)) {
-        fprintf(stderr, "stratum: %s %s: the directory %s does not exist\n", opt, path, dir);
-        return -1;
-    }
-    if (access(dir, W_OK | X_OK)) {
-        fprintf(stderr, "stratum: %s %s: the directory %s is not writable: %s\n", opt, path, dir, strerror(errno));
-        return -1;
-    }
-    return 0;
+    return dir_usable(opt, path, dir);
 }
 
 int cli_is_help(const char *a) { return !strcmp(a, "--help") || !strcmp(a, "-h"); }
