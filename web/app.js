@@ -49,6 +49,7 @@ const state = {
   cellsT: null, cellsAt: 0, cellsDoc: null,
   pollErrorKey: null,
   statsJobT: null,
+  statsOf: null,         // {created, steps} of the job whose series `stats` holds
 };
 
 function freshStats() {
@@ -124,11 +125,13 @@ function toast(kind, title, message, { field = null, code = null, status = null,
   return t;
 }
 
-function showError(err, what) {
+/** Shows an error; `input` (an input's id) is the one to mark for any field the
+ * error names, e.g. the Set box for a Set request; without it the field picks. */
+function showError(err, what, input = null) {
   if (err instanceof StratumError) {
     const head = err.status ? `${what}: ${err.status} ${err.code}` : `${what}: ${err.code}`;
     toast('error', head, err.message, { field: err.field, code: err.code, status: err.status });
-    markField(err.field);
+    markField(err.field, input);
     if (err.status === 401) $('token').focus();
   } else {
     toast('error', what, String(err && err.message ? err.message : err));
@@ -136,10 +139,13 @@ function showError(err, what) {
   }
 }
 
-function markField(field) {
+// Marks the input an error's field belongs to. `inputId` overrides the lookup
+// for requests whose every field comes from one input (the job's Set box);
+// FIELD_INPUTS and dotted override paths describe the New-job form.
+function markField(field, inputId = null) {
   if (!field) return;
   const key = String(field).split(/[.[]/)[0];
-  const id = FIELD_INPUTS[field] || FIELD_INPUTS[key] || (String(field).includes('.') ? 'overrides' : null);
+  const id = inputId || FIELD_INPUTS[field] || FIELD_INPUTS[key] || (String(field).includes('.') ? 'overrides' : null);
   const input = id && $(id);
   if (!input) return;
   if (id === 'overrides') input.closest('details').open = true;
@@ -147,13 +153,14 @@ function markField(field) {
   setTimeout(() => input.classList.remove('invalid'), 5000);
 }
 
-/** Runs an API action with its button disabled; shows any error. */
-async function act(what, fn, button) {
+/** Runs an API action with its button disabled; shows any error (marking
+ * `input`, when given, for any field the error names). */
+async function act(what, fn, button, input = null) {
   if (button) button.disabled = true;
   try {
     return await fn();
   } catch (e) {
-    showError(e, what);
+    showError(e, what, input);
     return undefined;
   } finally {
     if (button) button.disabled = false;
@@ -743,6 +750,7 @@ async function select(id) {
   state.job = state.jobs.find((j) => String(j.id) === id) || null;
   state.stats = freshStats();
   state.statsJobT = null;
+  state.statsOf = null;
   state.cellsDoc = null; state.cellsT = null; state.cellsAt = 0;
   history.replaceState(null, '', id ? `#job=${encodeURIComponent(id)}` : '#');
   document.body.dataset.selectedJob = id || '';
@@ -757,6 +765,35 @@ async function select(id) {
     if (state.job) await loadDomain(state.job);
     try { await refreshCells(true); } catch (e) { showError(e, 'Loading cells'); }
   }
+}
+
+// The same id can name another job later: a restarted daemon numbers its jobs
+// from j1 again (and --demo always creates j1). The held series then belongs
+// to the old job, and `since` its last time would skip the new job's samples.
+// A job is another one when its creation time differs, or when its time or
+// step count went back (neither can for one job).
+function isOtherJob(j) {
+  const held = state.statsOf;
+  if (!held) return false;
+  const created = j.created ?? null;
+  if (held.created !== null && created !== null && String(created) !== String(held.created)) return true;
+  const t = num(j.t), steps = num(j.steps);
+  if (t !== null && Number.isFinite(state.stats.lastT) && t < state.stats.lastT - 1e-9) return true;
+  if (steps !== null && held.steps !== null && steps < held.steps) return true;
+  return false;
+}
+
+/** Drops the held series and cells of the selected job (see isOtherJob). */
+function forgetHeldJob() {
+  state.stats = freshStats();
+  state.statsJobT = null;
+  state.statsOf = null;
+  state.cellsDoc = null; state.cellsT = null; state.cellsAt = 0;
+  resetCharts();
+  updateSeriesSelect();
+  updateCharts();
+  renderKpis();
+  if (view) view.setCells(null, cellFilter());
 }
 
 async function refreshSelected(force = false) {
@@ -776,11 +813,21 @@ async function refreshSelected(force = false) {
     throw e;
   }
   if (id !== state.selected) return;
+  const replaced = isOtherJob(j);
+  if (replaced) {
+    forgetHeldJob();
+    toast('info', `Job ${id} was replaced`, 'A new job has this id (the daemon restarted); its statistics are loaded from the start.', { ttl: 5000 });
+  }
   state.job = j;
+  if (!state.statsOf) state.statsOf = { created: j.created ?? null, steps: null };
+  const steps = num(j.steps);
+  if (steps !== null) state.statsOf.steps = steps;
   renderJob();
+  if (replaced) await loadDomain(j);
   const t = num(j.t);
-  if (force || j.state === 'running' || t !== state.statsJobT) {
-    const since = Number.isFinite(state.stats.lastT) ? state.stats.lastT : undefined;
+  if (force || replaced || j.state === 'running' || t !== state.statsJobT) {
+    const stats = state.stats;
+    const since = Number.isFinite(stats.lastT) ? stats.lastT : undefined;
     let doc;
     try {
       doc = await api.stats(id, { since });
@@ -788,7 +835,13 @@ async function refreshSelected(force = false) {
       if (isGone(e, id)) return; // deleted between api.job and api.stats
       throw e;
     }
-    if (id !== state.selected) return;
+    if (id !== state.selected || stats !== state.stats) return;
+    const lt = num(doc?.latest?.t);
+    if (lt !== null && Number.isFinite(stats.lastT) && lt < stats.lastT - 1e-9) {
+      // Replaced between api.job and api.stats: start over on the next poll.
+      forgetHeldJob();
+      return;
+    }
     mergeStats(doc);
     state.statsJobT = t;
     updateSeriesSelect();
@@ -814,21 +867,27 @@ async function refreshSnapshots() {
   renderSnapshots();
 }
 
+// GET /health needs no token even when the daemon runs with --token, so an
+// authenticated call (GET /jobs) tells whether this page's token is accepted.
 async function refreshHealth() {
   const box = $('health');
+  const show = (cls, text) => { box.className = `health ${cls}`; $('health-text').textContent = text; };
+  const tokenProblem = () => (api.token ? 'token wrong' : 'token required');
+  let h;
   try {
-    const h = await api.health();
-    box.className = 'health up';
-    $('health-text').textContent = `${h.status || 'ok'}${h.version ? ` · v${String(h.version).replace(/^v/, '')}` : ''}${h.jobs !== undefined ? ` · ${fmt(typeof h.jobs === 'object' ? h.jobs.count ?? h.jobs.total : h.jobs)} jobs` : ''}`;
+    h = await api.health();
   } catch (e) {
-    if (e instanceof StratumError && e.status === 401) {
-      box.className = 'health auth';
-      $('health-text').textContent = 'token required';
-    } else {
-      box.className = 'health down';
-      $('health-text').textContent = 'daemon unreachable';
-    }
+    if (e instanceof StratumError && e.status === 401) show('auth', tokenProblem());
+    else show('down', 'daemon unreachable');
+    return;
   }
+  try {
+    await api.jobs();
+  } catch (e) {
+    if (e instanceof StratumError && e.status === 401) { show('auth', tokenProblem()); return; }
+    // Any other failure of GET /jobs is reported by the poll; the daemon answers.
+  }
+  show('up', `${h.status || 'ok'}${h.version ? ` · v${String(h.version).replace(/^v/, '')}` : ''}${h.jobs !== undefined ? ` · ${fmt(typeof h.jobs === 'object' ? h.jobs.count ?? h.jobs.total : h.jobs)} jobs` : ''}`);
 }
 
 // ---------------------------------------------------------------------------
@@ -912,12 +971,12 @@ async function fork(sid, button) {
   if (job.id !== undefined) await select(String(job.id));
 }
 
-function jobAction(what, fn, button) {
+function jobAction(what, fn, button, input = null) {
   return async (ev) => {
     ev?.preventDefault?.();
     const id = state.selected;
     if (!id) return;
-    const r = await act(what, () => fn(id), button);
+    const r = await act(what, () => fn(id), button, input);
     if (r !== undefined) {
       try { await refreshSelected(true); } catch (e) { showError(e, 'Updating'); }
     }
@@ -947,7 +1006,7 @@ function bindControls() {
     const r = await api.set(id, set);
     toast('ok', 'Parameters set', Object.entries(set).map(([k, v]) => `${k} = ${JSON.stringify(v)}`).join(', '), { ttl: 4000 });
     return r ?? {};
-  }, $('btn-set')));
+  }, $('btn-set'), 'set-expr'));
 
   // Delete asks for a second click instead of a native dialog.
   const del = $('btn-delete');

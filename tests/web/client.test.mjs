@@ -172,6 +172,18 @@ async function main() {
   });
   await check(`${P}waitFor times out with code timeout`, () => rejects(() => c.waitFor(job.id, () => false, { timeoutMs: 300, intervalMs: 50 }), { status: 0, code: 'timeout' }));
 
+  await check(`${P}run and resume with wait block beyond a short request timeout`, async () => {
+    const short = new Client(base, { timeoutMs: 800 });
+    const j = await c.createJob('relax', { set: { hours: 1e6 } });
+    made.push(j.id);
+    for (const call of [() => short.run(j.id, { wait: true }), () => short.resume(j.id, { wait: true })]) {
+      const t0 = Date.now();
+      setTimeout(() => c.pause(j.id).catch(() => {}), 1500);
+      eq((await call()).state, 'paused', 'state after the wait');
+      assert(Date.now() - t0 > 1200, `waited ${Date.now() - t0} ms`);
+    }
+  });
+
   // ---- a token-protected daemon --------------------------------------------------
   if (process.env.STRATUM_TOKEN_URL) {
     const url = process.env.STRATUM_TOKEN_URL, tok = process.env.STRATUM_TOKEN;

@@ -4,6 +4,12 @@
 //   SHOT_DIR=build node dashboard.test.mjs
 // Prints one TAP line per check; exits non-zero on any failure.
 import { chromium } from 'playwright-core';
+import { spawn } from 'node:child_process';
+import { createServer } from 'node:net';
+import { mkdtempSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, resolve } from 'node:path';
+import { fileURLToPath } from 'node:url';
 import { Client } from '../../clients/js/stratum.js';
 import { check, fail, assert, eq, exitCode } from './tap.mjs';
 
@@ -13,6 +19,8 @@ const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
 const P = 'web: ';
 if (!base) { fail(`${P}STRATUM_URL set`, 'no daemon URL given'); process.exit(1); }
 const api = new Client(base);
+const root = fileURLToPath(new URL('../../', import.meta.url));
+const stratumd = resolve(root, process.env.STRATUMD || 'build/stratumd');
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 /** Polls fn until it returns a truthy value; throws the last reason on timeout. */
@@ -27,6 +35,47 @@ async function until(fn, { timeout = 10000, every = 150, what = 'condition' } = 
     if (Date.now() > end) throw new Error(`${what} not met within ${timeout} ms${last ? ` (${last.message})` : ''}`);
     await sleep(every);
   }
+}
+
+/** A free loopback port (free when asked; the daemon binds it right after). */
+function freePort() {
+  return new Promise((resolve, reject) => {
+    const srv = createServer();
+    srv.on('error', reject);
+    srv.listen(0, '127.0.0.1', () => { const { port } = srv.address(); srv.close(() => resolve(port)); });
+  });
+}
+
+/** Starts a daemon of this test's own on `port` (so it can be restarted there). */
+async function startDaemon(port, stateDir, args) {
+  for (let attempt = 1; ; attempt++) {
+    const d = spawn(stratumd, ['--bind', '127.0.0.1', '--port', String(port), '--web', join(root, 'web'),
+      '--state-dir', stateDir, ...args], { stdio: ['ignore', 'ignore', 'pipe'] });
+    d.log = '';
+    d.stderr.on('data', (b) => { d.log += b; });
+    d.exited = new Promise((r) => d.on('exit', r));
+    let gone = false;
+    d.exited.then(() => { gone = true; });
+    const end = Date.now() + 10000;
+    while (!gone && Date.now() < end) {
+      const up = await fetch(`http://127.0.0.1:${port}/health`).then((r) => r.ok, () => false);
+      if (up) return d;
+      await sleep(100);
+    }
+    await stopDaemon(d);
+    // The port may still be held by the previous daemon's closing sockets.
+    if (attempt >= 5) throw new Error(`stratumd ${args.join(' ')} did not start on port ${port}: ${d.log.trim().split('\n').pop()}`);
+    await sleep(500);
+  }
+}
+
+/** SIGTERM (SIGKILL after 5 s); resolves once the daemon has exited. */
+async function stopDaemon(d) {
+  if (!d || d.exitCode !== null || d.signalCode !== null) return;
+  d.kill('SIGTERM');
+  const t = setTimeout(() => d.kill('SIGKILL'), 5000);
+  await d.exited;
+  clearTimeout(t);
 }
 
 // The dashboard's number format for integers.
@@ -114,6 +163,44 @@ async function main() {
     await page.click('#btn-pause');
     await until(async () => (await page.textContent('#job-state')) === 'paused', { what: 'badge says paused' });
     eq((await api.job(id)).state, 'paused', 'API state');
+  });
+
+  // Errors mark the input they belong to. Clear earlier marks first: they last 5 s.
+  const clearMarks = () => page.$$eval('.invalid', (es) => es.forEach((e) => e.classList.remove('invalid')));
+  const marks = () => page.evaluate(() => ({
+    setExpr: document.getElementById('set-expr').classList.contains('invalid'),
+    overrides: document.getElementById('overrides').classList.contains('invalid'),
+    overridesOpen: document.getElementById('overrides').closest('details').open,
+  }));
+  const closeToasts = () => page.$$eval('[data-testid="error-toast"] .toast-close', (bs) => bs.forEach((b) => b.click()));
+
+  await check(`${P}an error from the job's Set box marks the Set input`, async () => {
+    await clearMarks();
+    await page.$eval('#overrides', (e) => { e.closest('details').open = false; });
+    await page.fill('#set-expr', 'forces.nope=2');
+    await page.click('#btn-set');
+    const t = await page.waitForSelector('[data-testid="error-toast"][data-field="forces.nope"]', { timeout: 5000 });
+    eq(await t.getAttribute('data-status'), '400', 'status');
+    eq(await marks(), { setExpr: true, overrides: false, overridesOpen: false }, 'marked inputs');
+    await page.fill('#set-expr', '');
+    await closeToasts();
+  });
+
+  await check(`${P}an override error from the New-job form marks the overrides box`, async () => {
+    await clearMarks();
+    const n = (await api.jobs()).length;
+    await page.$eval('#overrides', (e) => { e.closest('details').open = true; });
+    await page.fill('#overrides', 'forces.nope=1');
+    await page.$eval('#overrides', (e) => { e.closest('details').open = false; });
+    await page.click('#create-btn');
+    const t = await page.waitForSelector('[data-testid="error-toast"][data-field="forces.nope"]', { timeout: 5000 });
+    eq(await t.getAttribute('data-status'), '400', 'status');
+    eq(await marks(), { setExpr: false, overrides: true, overridesOpen: true }, 'marked inputs');
+    eq((await api.jobs()).length, n, 'no job created');
+    await page.fill('#overrides', '');
+    await page.$eval('#overrides', (e) => { e.closest('details').open = false; });
+    await clearMarks();
+    await closeToasts();
   });
 
   await check(`${P}headline chart matches GET /jobs/{id}/stats`, async () => {
@@ -231,6 +318,21 @@ async function main() {
   await page.close();
 
   if (process.env.STRATUM_TOKEN_URL) {
+    await check(`${P}health light: token required, token wrong, then ok`, async () => {
+      const p = await newPage(`${process.env.STRATUM_TOKEN_URL}/`);
+      const light = () => p.evaluate(() => [document.getElementById('health').className, document.getElementById('health-text').textContent]);
+      const wait = async (cls, re, what) => until(async () => { const [c, t] = await light(); return c === `health ${cls}` && re.test(t); },
+        { timeout: 8000, what: `${what} (shown: ${JSON.stringify(await light())})` });
+      await wait('auth', /^token required$/, 'no token: "token required"');
+      await p.fill('#token', `${process.env.STRATUM_TOKEN}x`);
+      await p.click('#token-form button');
+      await wait('auth', /^token wrong$/, 'a wrong token: "token wrong"');
+      await p.fill('#token', process.env.STRATUM_TOKEN);
+      await p.click('#token-form button');
+      await wait('up', /^ok\b/, 'the right token: "ok"');
+      await p.close();
+    });
+
     await check(`${P}token field: 401 shown, then the saved token is used`, async () => {
       const p = await newPage(`${process.env.STRATUM_TOKEN_URL}/`);
       await p.waitForSelector('[data-testid="error-toast"][data-code="unauthorized"]', { timeout: 5000 });
@@ -245,6 +347,61 @@ async function main() {
       await p.close();
     });
   }
+
+  // A restarted daemon numbers its jobs from j1 again (--demo always makes j1):
+  // the page must drop the old job's series instead of asking for samples
+  // after the old job's last time.
+  await check(`${P}after a daemon restart the charts show only the new j1's samples`, async () => {
+    const port = await freePort();
+    const url = `http://127.0.0.1:${port}`;
+    const dir = mkdtempSync(join(tmpdir(), 'stratum-web-restart-'));
+    const c = new Client(url);
+    let d = null, p = null;
+    const series = async () => { const s = await c.stats('j1'); return s.series.t.map((t, i) => [t, s.series.attached_prolif[i]]); };
+    const shows = async (want, what) => {
+      await until(async () => JSON.stringify(await headlinePoints(p)) === JSON.stringify(want),
+        { timeout: 10000, what: `${what}: chart = API series (${want.length} samples to t = ${want[want.length - 1][0]}; chart has ${(await headlinePoints(p)).length})` });
+      const got = await p.evaluate(() => ({
+        t: window.__stratum.state.stats.cols.t,
+        population: window.__stratum.charts.population.data.datasets.map((ds) => (ds._data || ds.data).length),
+        note: document.getElementById('note-headline').textContent,
+      }));
+      eq(got.t, want.map(([t]) => t), `${what}: held sample times`);
+      eq(got.population, got.population.map(() => want.length), `${what}: population chart points`);
+      assert(got.note.endsWith(` · ${fmtInt(want.length)} samples`), `${what}: headline note "${got.note}"`);
+    };
+    try {
+      d = await startDaemon(port, dir, ['--demo', 'paper-rotational']);
+      await c.waitFor('j1', (j) => j.t > 60, { timeoutMs: 20000 });
+      await c.pause('j1');
+      const old = await series();
+      p = await newPage(`${url}/#job=j1`);
+      await shows(old, 'old j1');
+
+      await stopDaemon(d);
+      d = await startDaemon(port, dir, ['--demo', 'relax']);
+      await c.waitFor('j1', (j) => j.state === 'finished', { timeoutMs: 20000 });
+      const relax = await series();
+      assert(relax[relax.length - 1][0] < old[old.length - 1][0], 'the new j1 ends before the old one\'s last sample');
+      await shows(relax, 'new j1 (relax)');
+      const cells = (await c.cells('j1')).cells.length;
+      await until(() => p.evaluate((n) => window.__stratum.state.cellsDoc?.cells?.length === n, cells), { what: `the new j1's ${cells} cells loaded` });
+      eq(await p.textContent('#job-scene'), 'demo (relax)', 'header');
+
+      // Once more, to a job already past the held series' last time: only
+      // its creation time tells it apart.
+      await stopDaemon(d);
+      d = await startDaemon(port, dir, ['--demo', 'paper-rotational']);
+      await c.waitFor('j1', (j) => j.t > 30, { timeoutMs: 20000 });
+      await c.pause('j1');
+      const again = await series();
+      await shows(again, 'new j1 (paper-rotational)');
+    } finally {
+      if (p) await p.close().catch(() => {});
+      await stopDaemon(d);
+      rmSync(dir, { recursive: true, force: true });
+    }
+  });
 
   await check(`${P}no uncaught page errors`, async () => {
     assert(pageErrors.length === 0, pageErrors.join(' | '));

@@ -14,7 +14,7 @@ cd "$(dirname "$0")/../.."
 root=$PWD
 chromium=${CHROMIUM:-/usr/bin/chromium}
 stratumd=${STRATUMD:-build/stratumd}
-export CHROMIUM=$chromium
+export CHROMIUM=$chromium STRATUMD=$stratumd
 
 bail() { echo "not ok - web: $1: $2"; exit 1; }
 
