@@ -140,4 +140,5 @@ const st_integrator st_integrator_bs23 = {
     .name = "bs23",
     .doc = "Adaptive Bogacki-Shampine 3(2), error per cell <= integrator.tol (CD); sub-steps inside each event step.",
     .step = bs23_step,
+    .substeps = 1,
 };

@@ -368,4 +368,5 @@ const st_integrator st_integrator_rkc = {
     .doc = "Runge-Kutta-Chebyshev RKC2 (stabilised explicit, order 2, damped), stages from a power-iteration "
            "spectral radius; error per cell <= integrator.tol (CD); sub-steps inside each event step.",
     .step = rkc_step,
+    .substeps = 1,
 };

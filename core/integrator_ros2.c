@@ -387,9 +387,13 @@ static double pmul(int n, const ws_t *w, const double *r, double *z, double *rz)
     return isfinite(m) ? sqrt(m) : INFINITY;
 }
 
-/* Solve (I + gh L) x = b by block-Jacobi preconditioned CG from x = 0 until
- * scale * max_cell |P r| <= atol. Returns the iterations, or -1 (breakdown,
- * not finite, or not converged within maxit). */
+/* Solve (I + gh L) x = b by block-Jacobi preconditioned CG from x = P b
+ * (the preconditioner's own solution) until scale * max_cell |P r| <= atol.
+ * Not from x = 0: where every cell is slow, scale * |P b| is already below
+ * atol and x = 0 would pass the test, so the stages would be zero and the
+ * cells would never move (an error that grows with the number of
+ * sub-steps). Returns the iterations, or -1 (breakdown, not finite, or not
+ * converged within maxit). */
 static int pcg(const st_sim *s, ws_t *w, double gh, const double *b, double *x, double scale, double atol, int maxit) {
     int n = s->n;
     size_t n3 = 3 * (size_t)n, cap3 = 3 * (size_t)w->cap;
@@ -402,7 +406,13 @@ static int pcg(const st_sim *s, ws_t *w, double gh, const double *b, double *x, 
         return 0;
     }
     double rz;
-    if (!(scale * pmul(n, w, r, z, &rz) > atol)) return 0;
+    if (!isfinite(pmul(n, w, r, z, &rz))) return -1;
+    memcpy(x, z, sizeof(double) * n3); /* x = P b */
+    wmul(s, w, gh, x, q);
+    for (size_t k = 0; k < n3; k++) r[k] = b[k] - q[k];
+    const double zm0 = scale * pmul(n, w, r, z, &rz);
+    if (!isfinite(zm0)) return -1;
+    if (zm0 <= atol) return 0;
     memcpy(pv, z, sizeof(double) * n3);
     for (int it = 1; it <= maxit; it++) {
         double pq = wmul(s, w, gh, pv, q);
@@ -534,6 +544,7 @@ const st_integrator st_integrator_ros2 = {
     .doc = "Rosenbrock-W ROS2 (order 2, linearly implicit): W = I - gamma h J over the stiff (repulsive) contacts, "
            "block-Jacobi CG; 2 evaluations per sub-step, error per cell <= integrator.tol (CD).",
     .step = ros2_step,
+    .substeps = 1,
 };
 
 void st_ros2_counters(const st_sim *s, long *solves, long *iters, long *assemblies, long *pairs) {

@@ -522,6 +522,7 @@ const st_integrator st_integrator_sdirk2 = {
     .name = "sdirk2",
     .doc = "Implicit L-stable SDIRK2 with Newton + sparse analytic Jacobian + GMRES; error per cell <= integrator.tol.",
     .step = sdirk2_step,
+    .substeps = 1,
 };
 
 /* Test hook (tests/unit/test_numerics.c): out = J v at s->pos, *secs = assembly time. */

@@ -82,10 +82,14 @@ typedef struct st_phase {
  * writes the proposed positions into s->pnew and the velocities at the start
  * of the step into s->vel. It must not commit. It returns ST_OK or
  * ST_ERR_UNSTABLE (with err set) when it cannot produce an acceptable step. */
+#define ST_DT_MIN 1e-6 /* the smallest integrator.dt, h (params.c's range) */
+
 typedef struct st_integrator {
     const char *name;
     const char *doc;
     st_status (*step)(st_sim *s, double dt, st_error *err);
+    int substeps; /* 1: it sub-steps, and keeps every sub-step within limits.movement_threshold itself (rejecting and
+                   * shrinking), so the guard asks the event step only for finite positions (adaptive, implicit) */
 } st_integrator;
 
 extern const st_integrator *const st_integrators[]; /* NULL-terminated. */

@@ -268,8 +268,11 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     for (int k = 0; k < nr; k++) {
         errors(&runs[k], &ref, ref_w, ref_d);
         runs[k].order = NAN;
+        /* Only where the evaluations changed by a fifth or more: where stability, not the tolerance,
+         * sets an adaptive method's steps, its evaluations hardly change and the slope means nothing
+         * (bs23 read 21 and 179 from 299, 335 and 341 evaluations). */
         if (k > 0 && !strcmp(runs[k].method, runs[k - 1].method) && runs[k].rms > 0 && runs[k - 1].rms > 0 &&
-            runs[k].evals != runs[k - 1].evals)
+            fabs(log((double)runs[k].evals / runs[k - 1].evals)) >= log(1.2))
             runs[k].order = log(runs[k - 1].rms / runs[k].rms) / log((double)runs[k].evals / runs[k - 1].evals);
     }
     json_t *rows = json_array();

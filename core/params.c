@@ -64,7 +64,7 @@ static const pdesc P[] = {
     {"pin_prolif", PT_BOOL, O(pin_prolif), 0, 0, 0, 0, 0, NULL, 0, "Restore proliferative cells' z after each step (the fill)."},
     {"integrator", PT_GROUP, -1, 0, 0, 0, 0, 0, NULL, 0, "Time stepping of the mechanics."},
     {"integrator.method", PT_INTEGRATOR, O(integrator), 0, 0, 0, 0, 0, NULL, 0, "Integrator by name (see `stratum integrators`)."},
-    {"integrator.dt", PT_DBL, O(dt), 1.0 / 120.0, 1e-6, 10, 0, 0, NULL, 0, "Event step, h (events happen at its boundaries)."},
+    {"integrator.dt", PT_DBL, O(dt), 1.0 / 120.0, ST_DT_MIN, 10, 0, 0, NULL, 0, "Event step, h (events happen at its boundaries)."},
     {"integrator.tol", PT_DBL, O(tol), 1e-4, 0, 1, 1, 0, NULL, 0, "Adaptive methods: error tolerance on positions, CD."},
     {"integrator.dt_min", PT_DBL, O(dt_min), 1e-9, 0, 1, 1, 0, NULL, 0, "Adaptive/implicit methods: smallest sub-step, h."},
     {"integrator.newton_tol", PT_DBL, O(newton_tol), 1e-10, 0, 1, 1, 0, NULL, 0, "Implicit methods: Newton tolerance on positions, CD."},

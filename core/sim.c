@@ -497,14 +497,20 @@ static void commit_cells(st_sim *s, const double *old, double dt) {
 
 /* The guard: every proposed position finite, no displacement over the limit. */
 static st_status guard(st_sim *s, double dt, st_error *err) {
-    double lim2 = s->P->movement_threshold * s->P->movement_threshold, worst = 0;
-    int wi = -1, bad = 0;
+    /* An integrator that sub-steps keeps each sub-step within the threshold
+     * itself (rejecting and shrinking): a fast cell may then move more over
+     * the whole event step, and only a non-finite position is refused. */
+    const int sub = st_integrators[s->P->integrator]->substeps;
+    double lim2 = sub ? INFINITY : s->P->movement_threshold * s->P->movement_threshold, worst = 0;
+    int wi = -1, bad = 1;
     /* The common case in one vectorised pass over the coordinates (forward
      * Euler's own pass makes it, moved_known): none moved by more than
      * lim / sqrt 3 (a non-finite proposal fails it too), so no cell by more
      * than lim. Else the exact test below. */
-    const double c = st_guard_c(s->P);
-    bad = s->moved_known ? s->moved_bad : any_moved(s->pos, s->pnew, 3 * (long)s->n, c);
+    if (!sub) {
+        const double c = st_guard_c(s->P);
+        bad = s->moved_known ? s->moved_bad : any_moved(s->pos, s->pnew, 3 * (long)s->n, c);
+    }
     if (!bad) return ST_OK;
     for (int i = 0; i < s->n; i++) {
         const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
@@ -525,20 +531,31 @@ static st_status guard(st_sim *s, double dt, st_error *err) {
     if (wi < 0) return ST_OK;
     double lam = st_lambda_max(s, s->pos);
     double disp = sqrt(worst);
-    double sug = isfinite(disp) && disp > 0 ? dt * 0.5 * s->P->movement_threshold / disp : dt / 10;
+    const double sd = isfinite(disp) && disp > 0 ? dt * 0.5 * s->P->movement_threshold / disp : dt / 10;
+    double sug = sd;
     /* numerics: forward Euler is stable for dt < 2/rho(J) and the Gershgorin bound lam >= rho(J)
-     * (J is symmetric for the pair and membrane forces), so 1.9/lam is a safe suggestion. */
+     * (J is symmetric for the pair and membrane forces), so 1.9/lam is a safe suggestion; but a
+     * clamped pair (d ~ 1e-9) puts |g|/d ~ 1e11 into the bound, and then the displacement's rule
+     * alone is the suggestion. */
     if (lam > 0 && 1.9 / lam < sug) sug = 1.9 / lam;
+    if (sug < ST_DT_MIN) sug = sd;
+    char tip[160];
+    if (sub)
+        snprintf(tip, sizeof tip, "the integrator's sub-steps did not stop it: try a smaller integrator.tol");
+    else if (sug >= ST_DT_MIN)
+        snprintf(tip, sizeof tip, "try integrator.dt <= %.3g or an adaptive or implicit integrator", sug);
+    else
+        snprintf(tip, sizeof tip, "no integrator.dt (>= %g h) is small enough: use an adaptive or implicit integrator",
+                 ST_DT_MIN);
     if (isfinite(disp))
         return st_error_set(err, ST_ERR_UNSTABLE, "integrator.dt",
                             "unstable at t = %.6g h (step %ld): cell %lld would move %.4g CD in one step "
-                            "(limits.movement_threshold = %g); dt*lambda_max = %.3g; try integrator.dt <= %.3g "
-                            "or an adaptive or implicit integrator",
-                            s->t, s->steps, s->id[wi], disp, s->P->movement_threshold, dt * lam, sug);
+                            "(limits.movement_threshold = %g); dt*lambda_max = %.3g; %s",
+                            s->t, s->steps, s->id[wi], disp, s->P->movement_threshold, dt * lam, tip);
     return st_error_set(err, ST_ERR_UNSTABLE, "integrator.dt",
                         "unstable at t = %.6g h (step %ld): cell %lld got a non-finite position; "
-                        "dt*lambda_max = %.3g; try integrator.dt <= %.3g",
-                        s->t, s->steps, s->id[wi], dt * lam, sug);
+                        "dt*lambda_max = %.3g; %s",
+                        s->t, s->steps, s->id[wi], dt * lam, tip);
 }
 
 static int phase_end_reached(const st_sim *s) { return s->t >= s->phases[s->phase].t_end - T_EPS; }

@@ -120,6 +120,74 @@ int main(void) {
               st_integrator_find("ros2") > 0,
           "bs23, sdirk2, rkc and ros2 are registered");
 
+    /* --- slow cells move under every method -----------------------------------
+     * Two overlapping cells (d = 0.374) pushed apart by repulsion, in event
+     * steps of 1e-5 h: every sub-step's displacement (~1e-5 CD) is far below
+     * the tolerance. ros2 used to take x = 0 as the solution of its linear
+     * stages whenever that passed the solver's test, so such cells never
+     * moved (d stayed 0.374 where euler reaches 0.589 in 0.01 h). */
+    {
+        static const char *TWO = "{\"domain\": {\"width\": 10, \"depth\": 10, \"height\": 10},"
+                                 " \"cells\": {\"list\": [{\"x\": 5, \"y\": 5, \"z\": 5, \"type\": \"diff\"},"
+                                 " {\"x\": 5.3, \"y\": 5.2, \"z\": 5.1, \"type\": \"diff\"}]},"
+                                 " \"forces\": {\"repulsion\": {\"k\": 15}}, \"stats\": {\"interval\": 0.25},"
+                                 " \"integrator\": {\"method\": \"euler\", \"dt\": 1e-5, \"tol\": 0.03}, \"hours\": 1}";
+        const char *methods[] = {"euler", "bs23", "rkc", "ros2", "sdirk2"};
+        double d[5] = {0};
+        for (int m = 0; m < 5; m++) {
+            json_t *sc = json_loads(TWO, 0, NULL), *mv = json_string(methods[m]);
+            st_scene_set(sc, "integrator.method", mv, NULL);
+            json_decref(mv);
+            st_sim *s = st_sim_new(sc, -1, &e);
+            json_decref(sc);
+            if (s && st_sim_run_until(s, 0.01, &e) == ST_OK)
+                d[m] = sqrt(pow(s->pos[3] - s->pos[0], 2) + pow(s->pos[4] - s->pos[1], 2) + pow(s->pos[5] - s->pos[2], 2));
+            st_sim_free(s);
+        }
+        CHECK(d[0] > 0.55 && d[0] < 0.62, "two cells: euler at dt = 1e-5 h separates them to d = %.4f in 0.01 h", d[0]);
+        for (int m = 1; m < 5; m++)
+            CHECK(fabs(d[m] - d[0]) < 0.03, "two cells: %s (tol 0.03 CD) moves them as euler does: d = %.4f (euler %.4f)",
+                  methods[m], d[m], d[0]);
+    }
+
+    /* --- a sub-stepping method is not held to the threshold over a whole event step
+     * Five cells stacked at one point, event steps of 0.25 h: they fly apart by
+     * more than 1.5 CD in the first event step, in sub-steps each within it.
+     * The guard used to stop these methods unstable at t = 0 (and suggested a
+     * dt of 1.6e-8 h, below what integrator.dt accepts). */
+    {
+        static const char *STACK = "{\"domain\": {\"width\": 10, \"depth\": 10, \"height\": 10}, \"cells\": {\"list\": ["
+                                   "{\"x\": 5, \"y\": 5, \"z\": 5}, {\"x\": 5, \"y\": 5, \"z\": 5}, {\"x\": 5, \"y\": 5, \"z\": 5},"
+                                   " {\"x\": 5, \"y\": 5, \"z\": 5}, {\"x\": 5, \"y\": 5, \"z\": 5}]},"
+                                   " \"forces\": {\"repulsion\": {\"k\": 15}, \"adhesion\": {\"alpha\": 0.02, \"gamma\": 7}},"
+                                   " \"stats\": {\"interval\": 0.25}, \"integrator\": {\"method\": \"euler\", \"dt\": 0.25}, \"hours\": 1}";
+        const char *methods[] = {"bs23", "rkc", "ros2", "sdirk2", "euler"};
+        for (int m = 0; m < 5; m++) {
+            json_t *sc = json_loads(STACK, 0, NULL), *mv = json_string(methods[m]);
+            st_scene_set(sc, "integrator.method", mv, NULL);
+            json_decref(mv);
+            st_error e2 = {0};
+            st_sim *s = st_sim_new(sc, -1, &e2);
+            json_decref(sc);
+            st_status rc = s ? st_sim_run_until(s, 0.5, &e2) : ST_ERR_INVALID;
+            if (m < 4) {
+                double spread = 0;
+                for (int i = 1; s && i < s->n; i++)
+                    spread = fmax(spread, fabs(s->pos[3 * i] - s->pos[0]) + fabs(s->pos[3 * i + 1] - s->pos[1]) +
+                                              fabs(s->pos[3 * i + 2] - s->pos[2]));
+                CHECK(rc == ST_OK && all_finite(s) && spread > 0.5,
+                      "stacked cells, event step 0.25 h: %s sub-steps them apart (%s; spread %.3g CD)", methods[m],
+                      rc ? e2.message : "ok", spread);
+            } else {
+                const char *q = strstr(e2.message, "integrator.dt <= ");
+                double sug = q ? atof(q + 17) : 0;
+                CHECK(rc == ST_ERR_UNSTABLE && sug >= 1e-6 && sug < 0.25,
+                      "stacked cells: euler stops unstable suggesting a dt it accepts (%.3g h: %s)", sug, e2.message);
+            }
+            st_sim_free(s);
+        }
+    }
+
     /* --- the analytic Jacobian matches finite differences of st_rhs ------------ */
     {
         st_sim *s = make("mechanics", NULL, &e);
