@@ -582,7 +582,13 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     rc = st_integrators[p->integrator]->step(s, dt, err);
     if (!rc) rc = guard(s, dt, err);
     if (rc) { /* undo the step's events: the state is exactly the one before the step, counters
-               * included (the force evaluations it spent stay counted) */
+               * included (the force evaluations it spent stay counted); the sub-steps the failed
+               * event step rejected are told in the message instead */
+        if (rc == ST_ERR_UNSTABLE && err && s->rejected > rejected) {
+            size_t l = strlen(err->message);
+            snprintf(err->message + l, sizeof err->message - l, " (%ld sub-step(s) rejected in this event step)",
+                     s->rejected - rejected);
+        }
         ck_restore(s);
         s->integ_h = integ_h;
         s->accepted = accepted;
