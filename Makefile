@@ -17,7 +17,7 @@ SRV_OBJ    := $(SRV_SRC:%.c=$(B)/%.o)
 UNIT_SRC   := $(sort $(wildcard tests/unit/*.c))
 UNIT_BIN   := $(UNIT_SRC:tests/unit/%.c=$(B)/tests/%)
 
-.PHONY: all deps test test-unit test-api test-web run bench check clean
+.PHONY: all deps help test test-unit test-api test-web run bench check clean
 all: deps $(B)/stratum $(if $(SRV_SRC),$(B)/stratumd) $(B)/bench/cache_probe
 
 deps:
@@ -49,10 +49,14 @@ test:
 	@$(MAKE) --no-print-directory all $(UNIT_BIN)
 	@scripts/test.sh
 
-run: all
+run:
+	@scripts/deps.sh run
+	@$(MAKE) --no-print-directory all
 	@scripts/run.sh
 
-bench: all
+bench:
+	@scripts/deps.sh bench
+	@$(MAKE) --no-print-directory all
 	@scripts/bench.sh
 
 # Exported symbols of the core must carry the st_ prefix.
@@ -62,6 +66,15 @@ check: $(B)/libstratum.a
 
 clean:
 	rm -rf $(B)
+
+help:
+	@echo "make          build build/stratum, build/stratumd, build/bench/cache_probe"
+	@echo "              and build/stratum-mpi (where mpicc exists); installs the build packages"
+	@echo "make run      build, then start the daemon on 127.0.0.1:8750 with a demo job (scripts/run.sh)"
+	@echo "make test     build, then run every suite: unit, API, CLI, MPI, dashboard (scripts/test.sh)"
+	@echo "make bench    build, then the benchmarks under bench/ that take no arguments (scripts/bench.sh)"
+	@echo "make check    the core's exported symbols all carry the st_ prefix"
+	@echo "make clean    remove build/ (not web/vendor or node_modules)"
 
 # Performance (docs/performance.md): the force kernel, the list's passes, the
 # step's per-cell scans and guard, and forward Euler's pass (which makes the

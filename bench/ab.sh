@@ -6,7 +6,12 @@
 #   bench/ab.sh OLD_BIN NEW_BIN [RUNS] [SCENE] [extra run args...]
 #   bench/ab.sh /tmp/old/stratum build/stratum 5 paper-fill
 set -eu
+usage="usage: bench/ab.sh OLD_BIN NEW_BIN [RUNS] [SCENE] [extra run args...]"
+case ${1:-} in -h | --help) echo "$usage"; exit 0 ;; esac
+[ $# -ge 2 ] || { echo "$usage" >&2; exit 2; }
 a=$1 b=$2 runs=${3:-5} scene=${4:-paper-fill}
+for x in "$a" "$b"; do [ -x "$x" ] || { echo "bench/ab.sh: '$x' is not an executable" >&2; exit 2; }; done
+case $runs in '' | *[!0-9]* | 0) echo "bench/ab.sh: RUNS must be a positive integer, got '$runs'" >&2; exit 2 ;; esac
 shift $(( $# < 4 ? $# : 4 ))
 python3 - "$a" "$b" "$runs" "$scene" "$@" <<'PY'
 import json, statistics, subprocess, sys

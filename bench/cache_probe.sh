@@ -15,4 +15,4 @@ if [ -z "$snap" ]; then
   echo "cache_probe: filling a 10 x 10 tissue (paper-fill, ~10 s)..."
   build/stratum run paper-fill --snapshot-out "$snap" --quiet >/dev/null
 fi
-for r in $(seq "$runs"); do build/bench/cache_probe "$snap" 9; done
+for _ in $(seq "$runs"); do build/bench/cache_probe "$snap" 9; done

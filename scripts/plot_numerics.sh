@@ -5,6 +5,8 @@
 #   scripts/plot_numerics.sh /tmp/numerics.csv docs/numerics.png
 set -eu
 csv=${1:-numerics.csv}; out=${2:-docs/numerics.png}
+command -v gnuplot >/dev/null || { echo "plot_numerics: gnuplot is missing (scripts/deps.sh bench installs gnuplot-nox); $out not written" >&2; exit 1; }
+[ -r "$csv" ] || { echo "plot_numerics: '$csv' is not a readable CSV (build/stratum bench numerics --csv FILE)" >&2; exit 2; }
 tmp=$(mktemp -d)
 for c in events-off membrane; do
   for m in euler bs23 sdirk2 rkc ros2; do

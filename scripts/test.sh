@@ -2,7 +2,7 @@
 # Run every test suite; each prints TAP-style lines ("ok - ..." / "not ok - ...").
 # Prints a closing line "tests: N passed, M failed" and exits non-zero on any failure.
 set -u
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/.." || exit 1
 log=$(mktemp -d)/tests.log
 fail_suites=0
 run_suite() { # name, command...

@@ -5,7 +5,7 @@
 # --from-snapshot's SCENE, --hours rounded to whole steps). Prints TAP lines.
 # STRATUM=path/to/stratum overrides the binary (default build/stratum).
 set -u
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 1
 bin=${STRATUM:-build/stratum}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT

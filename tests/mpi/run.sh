@@ -7,7 +7,7 @@
 # fill, 24 h release, 3 seeds, 2 fill sets x 2 fork sets. Prints TAP lines.
 # STRATUM / STRATUM_MPI override the binaries (default build/stratum, build/stratum-mpi).
 set -u
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 1
 if ! command -v mpirun >/dev/null 2>&1; then
   echo "ok - mpi: skipped (no mpirun)"
   exit 0
@@ -90,6 +90,6 @@ check "-np 2 an option without its value exits 2, no hang" novalue
 timeout 60 mpirun "${root[@]}" --oversubscribe --bind-to none --mca btl self,vader --mca btl_vader_single_copy_mechanism none \
   --mca oob_tcp_if_include lo -np 1 "$mbin" sweep paper-base --seeds 2 --set "$P" --quiet : \
   -np 1 "$mbin" sweep "$tmp/missing.json" --seeds 2 --set "$P" --quiet >"$tmp/o.out" 2>"$tmp/o.err"; rc=$?
-one_rank() { [ "$rc" -ne 0 -a "$rc" -ne 124 -a ! -s "$tmp/o.out" ] && grep -q "rank 1: .*missing.json" "$tmp/o.err"; }
+one_rank() { [ "$rc" -ne 0 ] && [ "$rc" -ne 124 ] && [ ! -s "$tmp/o.out" ] && grep -q "rank 1: .*missing.json" "$tmp/o.err"; }
 check "a scene missing on rank 1 only: non-zero exit, rank 1 named, no report" one_rank
 [ $fails -eq 0 ]
