@@ -292,6 +292,12 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
         json_decref(base);
         return st_error_set(err, ST_ERR_INVALID, "phases", "'phases' must be a non-empty array");
     }
+    if (phases && json_object_get(scene, "hours")) { /* it would be ignored: the phases' hours are the protocol */
+        json_decref(base);
+        return st_error_set(err, ST_ERR_INVALID, "hours",
+                            "'hours' and 'phases' together: the protocol's length is its phases' hours (give "
+                            "each phase its 'hours', or drop 'phases')");
+    }
     st_phase *ph = calloc((size_t)n, sizeof *ph);
     if (!ph) {
         json_decref(base);

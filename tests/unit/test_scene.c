@@ -286,6 +286,7 @@ static void test_phases(void) {
         const char *what, *phases, *field;
     } cases[] = {
         {"empty phases", "'phases': []", "phases"},
+        {"hours beside phases (it would be ignored)", "'hours': 5, 'phases': [{'hours': 1}]", "hours"},
         {"phases as a number", "'phases': 5", "phases"},
         {"phases as an object", "'phases': {}", "phases"},
         {"phase not an object", "'phases': [5]", "phases[0]"},
