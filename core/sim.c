@@ -662,6 +662,14 @@ st_status st_sim_set(st_sim *s, json_t *overrides, st_error *err) {
         json_decref(sc);
         return st_error_set(err, ST_ERR_INVALID, "domain", "the domain cannot change in a live simulation");
     }
+    for (int q = 0; q < n; q++)
+        if (ph[q].p.max_cells < s->n) {
+            int mc = ph[q].p.max_cells;
+            free(ph);
+            json_decref(sc);
+            return st_error_set(err, ST_ERR_INVALID, "limits.max_cells",
+                                "'limits.max_cells' = %d is below the %d cells the simulation has now", mc, s->n);
+        }
     int phase = s->phase;
     /* Re-locate the phase by time: phases ended before t stay ended. */
     while (phase >= n) phase--;

@@ -141,8 +141,15 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         return NULL;
     }
     json_t *scene = json_object_get(snap, "scene");
+    json_t *sd0 = json_object_get(scene, "seed"), *scene_own = NULL;
+    if (json_is_object(scene) && json_is_integer(sd0) && json_integer_value(sd0) == 0) {
+        /* an older build's seed 0, which GSL's mt19937 ran as 4357: the same run */
+        scene = scene_own = json_deep_copy(scene);
+        if (scene_own) json_object_set_new(scene_own, "seed", json_integer(4357));
+    }
     st_sim *s = st_sim_calloc();
     if (!s) {
+        json_decref(scene_own);
         st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
         return NULL;
     }
@@ -156,7 +163,10 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     }
     {
         st_error e = {0};
-        if (st_sim_configure_(s, scene, -1, &e)) {
+        st_status crc = st_sim_configure_(s, scene, -1, &e); /* (it keeps a copy of the scene) */
+        json_decref(scene_own);
+        scene_own = NULL;
+        if (crc) {
             char f[200];
             snprintf(f, sizeof f, "snapshot.scene%s%s", e.field[0] ? "." : "", e.field);
             st_error_set(err, e.code, f, "snapshot scene: %s", e.message);
@@ -177,11 +187,6 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     }
     if (st_cells_reserve(s, n + 64) || st_stats_init(s)) {
         st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
-        goto fail;
-    }
-    if (n > s->P->max_cells) {
-        st_error_set(err, ST_ERR_INVALID, "cells", "snapshot: %d cells, over the scene's limits.max_cells = %d", n,
-                     s->P->max_cells);
         goto fail;
     }
     s->n = n;
@@ -391,6 +396,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     if (overrides && st_sim_set(s, overrides, err)) goto fail;
     return s;
 fail:
+    json_decref(scene_own); /* (NULL once configured) */
     st_sim_free(s);
     return NULL;
 }

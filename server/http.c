@@ -38,6 +38,7 @@ typedef struct sd_conn {
     socklen_t plen;
     double since;                 /* sd_now() when it began to wait for a request head */
     int in_request;               /* between the head's arrival and the request's completion */
+    int over;                     /* opened beyond --max-connections: its requests get the 503 */
 } sd_conn;
 
 static pthread_mutex_t sd_conn_mu = PTHREAD_MUTEX_INITIALIZER;
@@ -62,6 +63,7 @@ static void sd_notify_conn(void *cls, struct MHD_Connection *c, void **socket_co
         if (sd_conns) sd_conns->prev = k;
         sd_conns = k;
         sd_nconns++;
+        k->over = sd_nconns > sd_cfg.max_conns; /* decided once: the newcomer, not an older kept-alive one */
         pthread_mutex_unlock(&sd_conn_mu);
         *socket_context = k;
     } else if (toe == MHD_CONNECTION_NOTIFY_CLOSED && *socket_context) {
@@ -229,7 +231,7 @@ static enum MHD_Result sd_access(void *cls, struct MHD_Connection *c, const char
         int over = 0;
         pthread_mutex_lock(&sd_conn_mu);
         if (k) k->in_request = 1;
-        over = sd_nconns > sd_cfg.max_conns;
+        over = k ? k->over : sd_nconns > sd_cfg.max_conns;
         pthread_mutex_unlock(&sd_conn_mu);
         if (over) { /* one of the spare connections: told so, then closed */
             u->replied = 1;

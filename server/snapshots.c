@@ -26,6 +26,8 @@ static pthread_mutex_t sd_snap_mu = PTHREAD_MUTEX_INITIALIZER;
 static sd_snap *sd_snaps;
 static int sd_nsnaps, sd_capsnaps;
 static long sd_next_sid = 1;
+static int sd_snap_pending;          /* slots taken by snapshots being written (sd_snapshot_add) */
+static size_t sd_snap_pending_bytes; /* and their bytes */
 
 /* Append an entry (mu held); takes text. */
 static int sd_snap_push(const char *sid, const char *job, double t, long steps, double created, char *text,
@@ -136,20 +138,24 @@ int sd_snapshot_add(json_t *doc, const char *job_id, double t, long steps, char 
     if (!text) return -1;
     size_t len = strlen(text);
     pthread_mutex_lock(&sd_snap_mu);
-    if (!force) {
-        size_t total = len;
+    if (!force) { /* the slot is taken now, so requests at once cannot all pass the limits */
+        size_t total = len + sd_snap_pending_bytes;
         for (int i = 0; i < sd_nsnaps; i++) total += sd_snaps[i].len;
-        if (sd_nsnaps >= sd_cfg.max_snaps || total > sd_cfg.max_snap_bytes) {
+        if (sd_nsnaps + sd_snap_pending >= sd_cfg.max_snaps || total > sd_cfg.max_snap_bytes) {
             pthread_mutex_unlock(&sd_snap_mu);
             free(text);
             return -2;
         }
     }
+    sd_snap_pending++;
+    sd_snap_pending_bytes += len;
     long n = sd_next_sid++;
     pthread_mutex_unlock(&sd_snap_mu);
     snprintf(sid, sidcap, "s%ld", n);
     sd_snap_write(sid, text, len);  /* Before it is listed, so the file is there when the id is. */
     pthread_mutex_lock(&sd_snap_mu);
+    sd_snap_pending--;
+    sd_snap_pending_bytes -= len;
     int rc = sd_snap_push(sid, job_id, t, steps, sd_wall_now(), text, len);
     pthread_mutex_unlock(&sd_snap_mu);
     if (rc != 0) {

@@ -201,6 +201,7 @@ static int cmd_run(int argc, char **argv) {
         json_t *snap = json_load_file(from, 0, &je);
         if (!snap) {
             fprintf(stderr, "stratum: %s: line %d: %s\n", from, je.line, je.text);
+            json_decref(sets);
             return 2;
         }
         json_t *ov = json_object();
@@ -208,7 +209,13 @@ static int cmd_run(int argc, char **argv) {
         json_t *v;
         json_array_foreach(sets, i, v) {
             json_t *tmp = json_object();
-            if (st_scene_set_arg(tmp, json_string_value(v), &err)) return cli_fail("--set", &err);
+            if (st_scene_set_arg(tmp, json_string_value(v), &err)) {
+                json_decref(tmp);
+                json_decref(ov);
+                json_decref(snap);
+                json_decref(sets);
+                return cli_fail("--set", &err);
+            }
             /* Flatten back to {"path": value}. */
             const char *eq = strchr(json_string_value(v), '=');
             char path[256];
@@ -221,7 +228,10 @@ static int cmd_run(int argc, char **argv) {
         s = st_sim_from_snapshot(snap, json_object_size(ov) ? ov : NULL, &err);
         json_decref(ov);
         json_decref(snap);
-        if (!s) return cli_fail(from, &err);
+        if (!s) {
+            json_decref(sets);
+            return cli_fail(from, &err);
+        }
         if (seed >= 0) fprintf(stderr, "stratum: note: --seed is ignored with --from-snapshot (the RNG state is restored)\n");
     } else {
         if (!scene_arg) {
@@ -230,10 +240,17 @@ static int cmd_run(int argc, char **argv) {
             return 2;
         }
         json_t *scene = cli_load_scene(scene_arg, &err);
-        if (!scene) return cli_fail("scene", &err);
+        if (!scene) {
+            json_decref(sets);
+            return cli_fail("scene", &err);
+        }
         size_t i;
         json_t *v;
-        json_array_foreach(sets, i, v) if (st_scene_set_arg(scene, json_string_value(v), &err)) return cli_fail("--set", &err);
+        json_array_foreach(sets, i, v) if (st_scene_set_arg(scene, json_string_value(v), &err)) {
+            json_decref(scene);
+            json_decref(sets);
+            return cli_fail("--set", &err);
+        }
         s = st_sim_new(scene, seed, &err);
         json_decref(scene);
         /* The seed's range is the engine's: name --seed when it is the one refused. */

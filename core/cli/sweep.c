@@ -225,9 +225,10 @@ static void do_fill(sweep *w, int seed_i, int f) {
     json_t *scene = json_loads(w->scene_str, 0, NULL), *fo = json_loads(w->fill_str[f], 0, NULL);
     const char *k;
     json_t *v;
-    json_object_foreach(fo, k, v) st_scene_set(scene, k, v, &err);
+    st_status orc = ST_OK; /* an override beats a phase's own setting (st_scene_override) */
+    json_object_foreach(fo, k, v) if (orc == ST_OK) orc = st_scene_override(scene, k, v, &err);
     json_decref(fo);
-    st_sim *s = st_sim_new(scene, seed, &err);
+    st_sim *s = orc == ST_OK ? st_sim_new(scene, seed, &err) : NULL;
     json_decref(scene);
     st_status rc = s ? ST_OK : (err.code ? err.code : ST_ERR_INTERNAL);
     char path[4096] = "";
@@ -667,7 +668,7 @@ int cli_sweep(int argc, char **argv) {
         json_t *sc = json_deep_copy(scene);
         const char *k;
         json_t *v;
-        json_object_foreach(json_array_get(fills, f), k, v) st_scene_set(sc, k, v, &err);
+        json_object_foreach(json_array_get(fills, f), k, v) if (!err.code) st_scene_override(sc, k, v, &err);
         st_sim *p = err.code ? NULL : st_sim_new(sc, first, &err);
         json_decref(sc);
         const char *bad = p ? NULL : "--vary-fill";

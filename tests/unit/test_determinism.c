@@ -301,6 +301,15 @@ static void test_snapshots(void) {
         st_sim *r = st_sim_from_snapshot(snap, NULL, &e);
         CHECK(r != NULL, "the untouched snapshot restores (%s)", e.message);
         st_sim_free(r);
+        /* An older build's seed 0 (GSL's 4357) is taken as 4357, the same run. */
+        json_t *sc0 = json_object_get(snap, "scene");
+        json_object_set_new(sc0, "seed", json_integer(0));
+        memset(&e, 0, sizeof e);
+        r = st_sim_from_snapshot(snap, NULL, &e);
+        CHECK(r != NULL && r->seed == 4357 &&
+                  json_integer_value(json_object_get(json_object_get(snap, "scene"), "seed")) == 0,
+              "a snapshot with seed 0 restores as 4357, the document untouched (%s)", e.message);
+        st_sim_free(r);
         json_decref(snap);
         st_sim_free(s);
     }

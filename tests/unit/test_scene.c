@@ -418,6 +418,11 @@ static void test_overrides(void) {
     memset(&e, 0, sizeof e);
     CHECK(st_sim_set(s, ov, &e) == ST_ERR_INVALID && !strcmp(e.field, "domain"), "st_sim_set cannot change the domain ('%s')", e.field);
     json_decref(ov);
+    ov = sq("{'limits.max_cells': 2}");
+    memset(&e, 0, sizeof e);
+    CHECK(st_sim_set(s, ov, &e) == ST_ERR_INVALID && !strcmp(e.field, "limits.max_cells"),
+          "st_sim_set cannot lower max_cells below the cells there are ('%s')", e.field);
+    json_decref(ov);
     ov = sq("{'forces.repulsion.k': 30, 'integrator.dt': 0.004}");
     memset(&e, 0, sizeof e);
     CHECK(st_sim_set(s, ov, &e) == ST_OK && s->P->k == 30 && s->P->dt == 0.004 && st_sim_dt(s) == 0.004, "st_sim_set applies valid overrides");

@@ -229,6 +229,19 @@ static void test_chatter_warning(void) {
         json_decref(l);
         st_sim_free(s);
     }
+    { /* a smaller dt set later: the samples at the old dt no longer count */
+        st_sim *s = preset_run("dense-packing", "forces.repulsion.k", 50, 12);
+        json_t *ov = json_pack("{s:f}", "integrator.dt", 0.002);
+        st_error e = {0};
+        st_status rc = st_sim_set(s, ov, &e);
+        json_decref(ov);
+        if (rc == ST_OK) rc = st_sim_run_until(s, 24, &e);
+        json_t *l = st_sim_stats_latest(s);
+        CHECK(rc == ST_OK && json_is_null(json_object_get(l, "warning")),
+              "k = 50, euler, then dt = 0.002 h for 12 h more: the old warning is gone (%s)", e.message);
+        json_decref(l);
+        st_sim_free(s);
+    }
     json_t *sc = st_scene_preset("dense-packing");
     json_t *k = json_real(50), *m = json_string("ros2");
     st_scene_set(sc, "forces.repulsion.k", k, NULL);
