@@ -24,6 +24,16 @@ static st_sim *make(const char *name, const char *const *kv, st_error *e) {
     return s;
 }
 
+/* A simulation of the scene text with integrator.method = method. */
+static st_sim *with_method(const char *text, const char *method, st_error *e) {
+    json_t *sc = json_loads(text, 0, NULL), *mv = json_string(method);
+    st_scene_set(sc, "integrator.method", mv, NULL);
+    json_decref(mv);
+    st_sim *s = st_sim_new(sc, -1, e);
+    json_decref(sc);
+    return s;
+}
+
 static int all_finite(const st_sim *s) {
     for (int q = 0; q < 3 * s->n; q++)
         if (!isfinite(s->pos[q]) || !isfinite(s->vel[q])) return 0;
@@ -135,11 +145,7 @@ int main(void) {
         const char *methods[] = {"euler", "bs23", "rkc", "ros2", "sdirk2"};
         double d[5] = {0};
         for (int m = 0; m < 5; m++) {
-            json_t *sc = json_loads(TWO, 0, NULL), *mv = json_string(methods[m]);
-            st_scene_set(sc, "integrator.method", mv, NULL);
-            json_decref(mv);
-            st_sim *s = st_sim_new(sc, -1, &e);
-            json_decref(sc);
+            st_sim *s = with_method(TWO, methods[m], &e);
             if (s && st_sim_run_until(s, 0.01, &e) == ST_OK)
                 d[m] = sqrt(pow(s->pos[3] - s->pos[0], 2) + pow(s->pos[4] - s->pos[1], 2) + pow(s->pos[5] - s->pos[2], 2));
             st_sim_free(s);
@@ -163,12 +169,8 @@ int main(void) {
                                    " \"stats\": {\"interval\": 0.25}, \"integrator\": {\"method\": \"euler\", \"dt\": 0.25}, \"hours\": 1}";
         const char *methods[] = {"bs23", "rkc", "ros2", "sdirk2", "euler"};
         for (int m = 0; m < 5; m++) {
-            json_t *sc = json_loads(STACK, 0, NULL), *mv = json_string(methods[m]);
-            st_scene_set(sc, "integrator.method", mv, NULL);
-            json_decref(mv);
             st_error e2 = {0};
-            st_sim *s = st_sim_new(sc, -1, &e2);
-            json_decref(sc);
+            st_sim *s = with_method(STACK, methods[m], &e2);
             st_status rc = s ? st_sim_run_until(s, 0.5, &e2) : ST_ERR_INVALID;
             if (m < 4) {
                 double spread = 0;
