@@ -216,6 +216,28 @@ static void set_note(sweep *w, const char *fmt, const char *a, const char *b) {
     pthread_mutex_unlock(&w->mu);
 }
 
+/* A --vary-fill value: for the whole protocol (on the base scene) and over
+ * the fill's own setting of it (the first phase's set), while the later
+ * phases keep theirs: `--vary-fill pin_prolif=false` fills unpinned, and the
+ * release still removes the pin of `pin_prolif=true`. The path is checked
+ * as a user's override is (st_scene_override, on a copy). */
+static st_status fill_override(json_t *scene, const char *k, json_t *v, st_error *err) {
+    json_t *chk = json_deep_copy(scene);
+    st_status rc = chk ? st_scene_override(chk, k, v, err) : ST_ERR_NOMEM;
+    json_decref(chk);
+    if (rc) return rc;
+    json_t *set = json_object_get(json_array_get(json_object_get(scene, "phases"), 0), "set");
+    if (json_is_object(set)) {
+        const size_t kl = strlen(k);
+        const char *q;
+        json_t *qv;
+        void *tmp;
+        json_object_foreach_safe(set, tmp, q, qv) /* the fill's own setting of k, or of fields under it */
+            if (!strcmp(q, k) || (strlen(q) > kl && !strncmp(q, k, kl) && q[kl] == '.')) json_object_del(set, q);
+    }
+    return st_scene_set(scene, k, v, err);
+}
+
 /* A fill task: build seed's sim (or reuse its snapshot), run to the release,
  * then either run on (direct) or publish the snapshot for the forks. */
 static void do_fill(sweep *w, int seed_i, int f) {
@@ -225,8 +247,8 @@ static void do_fill(sweep *w, int seed_i, int f) {
     json_t *scene = json_loads(w->scene_str, 0, NULL), *fo = json_loads(w->fill_str[f], 0, NULL);
     const char *k;
     json_t *v;
-    st_status orc = ST_OK; /* an override beats a phase's own setting (st_scene_override) */
-    json_object_foreach(fo, k, v) if (orc == ST_OK) orc = st_scene_override(scene, k, v, &err);
+    st_status orc = ST_OK; /* the fill's values beat the fill phase's own settings (fill_override) */
+    json_object_foreach(fo, k, v) if (orc == ST_OK) orc = fill_override(scene, k, v, &err);
     json_decref(fo);
     st_sim *s = orc == ST_OK ? st_sim_new(scene, seed, &err) : NULL;
     json_decref(scene);
@@ -371,18 +393,31 @@ typedef struct {
     json_t *values; /* array */
 } vary_t;
 
-static int parse_vary(const char *arg, vary_t *v) {
+/* path=v1,v2,... into v; -1 (with the reason in why) for no path, no value
+ * or an empty one ("50,,0": not silently two values). */
+static int parse_vary(const char *arg, vary_t *v, const char **why) {
     const char *eq = strchr(arg, '=');
+    *why = "wants path=v1,v2,...";
     if (!eq || eq == arg || (size_t)(eq - arg) >= sizeof v->path || !eq[1]) return -1;
     snprintf(v->path, sizeof v->path, "%.*s", (int)(eq - arg), arg);
     v->values = json_array();
-    char *list = strdup(eq + 1), *save = NULL;
-    for (char *tok = strtok_r(list, ",", &save); tok; tok = strtok_r(NULL, ",", &save)) {
-        json_t *x = json_loads(tok, JSON_DECODE_ANY, NULL);
-        json_array_append_new(v->values, x ? x : json_string(tok));
+    for (const char *p = eq + 1;;) {
+        const char *c = strchr(p, ',');
+        size_t len = c ? (size_t)(c - p) : strlen(p);
+        if (!len) {
+            *why = "has an empty value in its list";
+            json_decref(v->values);
+            v->values = NULL;
+            return -1;
+        }
+        char *tok = strndup(p, len);
+        json_t *x = tok ? json_loads(tok, JSON_DECODE_ANY, NULL) : NULL;
+        json_array_append_new(v->values, x ? x : json_string(tok ? tok : ""));
+        free(tok);
+        if (!c) break;
+        p = c + 1;
     }
-    free(list);
-    return json_array_size(v->values) ? 0 : -1;
+    return 0;
 }
 
 /* The Cartesian product of the vary lists as an array of {"path": value}. */
@@ -563,10 +598,22 @@ int cli_sweep(int argc, char **argv) {
         else if (!strcmp(a, "--vary") || !strcmp(a, "--vary-fill")) {
             int fill = !strcmp(a, "--vary-fill");
             vary_t *v = fill ? &vfill[nvf] : &vary[nv];
-            if ((fill ? nvf : nv) >= 16 || parse_vary(NEXT(), v)) {
-                fprintf(stderr, "stratum: %s wants path=v1,v2,... (at most 16 of them)\n", a);
+            const char *arg = NEXT(), *why = "";
+            if ((fill ? nvf : nv) >= 16 || parse_vary(arg, v, &why)) {
+                if ((fill ? nvf : nv) >= 16) why = "is given more than 16 times";
+                fprintf(stderr, "stratum: %s %s: %s (path=v1,v2,..., at most 16 of them)\n", a, arg, why);
                 json_decref(sets);
-            return 2;
+                return 2;
+            }
+            for (int q = 0; q < nv + nvf; q++) { /* one list per path: a second would replace the first */
+                const vary_t *o = q < nv ? &vary[q] : &vfill[q - nv];
+                if (!strcmp(o->path, v->path)) {
+                    fprintf(stderr, "stratum: %s %s: %s has a list already; give all its values in one\n", a, arg,
+                            v->path);
+                    json_decref(v->values);
+                    json_decref(sets);
+                    return 2;
+                }
             }
             if (fill) nvf++;
             else nv++;
@@ -668,7 +715,7 @@ int cli_sweep(int argc, char **argv) {
         json_t *sc = json_deep_copy(scene);
         const char *k;
         json_t *v;
-        json_object_foreach(json_array_get(fills, f), k, v) if (!err.code) st_scene_override(sc, k, v, &err);
+        json_object_foreach(json_array_get(fills, f), k, v) if (!err.code) fill_override(sc, k, v, &err);
         st_sim *p = err.code ? NULL : st_sim_new(sc, first, &err);
         json_decref(sc);
         const char *bad = p ? NULL : "--vary-fill";

@@ -224,6 +224,26 @@ check "run --hours 0.01 notes, once, that it runs 2 steps to t = 0.0166667 h" \
 check "run --hours 0.01 --quiet prints no note" [ ! -s "$tmp/r2.err" ]
 "$bin" run paper-base --hours 0.025 >/dev/null 2>"$tmp/r3.err"
 check "run --hours 0.025 (3 whole steps) prints no note" bash -c "! grep -q 'rounded' '$tmp/r3.err'"
+# --vary-fill changes the fill (the first phase) over its own setting, and the
+# later phases keep theirs: pin_prolif=false fills unpinned; with
+# pin_prolif=true the release still removes the pin (cells then leave).
+"$bin" sweep paper-base --seeds 2 --quiet --out "$tmp/pf.json" --vary-fill pin_prolif=false,true \
+  --set 'phases=[{"name":"fill","hours":48,"set":{"pin_prolif":true}},{"name":"release","hours":24,"set":{"pin_prolif":false}}]' \
+  >/dev/null 2>"$tmp/pf.err"
+check "sweep --vary-fill pin_prolif: false fills unpinned, true still releases the pin" py "$tmp/pf.json" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1]))
+by = {s["label"]: s["series"] for s in d["sets"]}
+f, t = by["pin_prolif=false"], by["pin_prolif=true"]
+ok = all(r[0] < 100 for r in f) and all(r[0] == 100 and r[-1] < 100 for r in t)
+sys.exit(0 if ok else 1)
+PY
+
+rc_err "sweep --vary with an empty value in its list is a usage error (2)" 2 "empty value" \
+  "$bin" sweep relax --seeds 1 --vary forces.repulsion.k=10,,20 --quiet
+rc_err "sweep --vary of one path twice is a usage error (2), not the last list alone" 2 "has a list already" \
+  "$bin" sweep relax --seeds 1 --vary forces.repulsion.k=10 --vary forces.repulsion.k=20 --quiet
+
 # The work-precision report's cost at an error target in evaluations is the
 # same in every run (it follows the rows' evals and errors, not wall times).
 for k in 1 2 3; do
