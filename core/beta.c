@@ -55,9 +55,11 @@ st_status st_analysis_series_from_json(json_t *doc, double t0, st_beta_series *o
     json_array_foreach(series, i, row) {
         if (!json_is_array(row))
             return st_error_set(err, ST_ERR_INVALID, "series", "series[%zu] must be an array of counts", i);
-        size_t n = json_array_size(row);
-        n = n > first ? n - first : 0;
-        if (n < nt) nt = n;
+        if (json_array_size(row) != nt_all) /* not cut to the shortest: a mismatched file is named */
+            return st_error_set(err, ST_ERR_INVALID, "series",
+                                "series[%zu] has %zu values for the %zu times of 't': every seed's row must have one "
+                                "value per time",
+                                i, json_array_size(row), nt_all);
     }
     if (st_beta_series_alloc(out, (int)json_array_size(series), (int)nt, err)) return err ? err->code : ST_ERR_NOMEM;
     for (size_t k = 0; k < nt; k++) {
@@ -457,9 +459,9 @@ st_status st_beta_estimate(const st_beta_series *d, const st_beta_options *o, st
             if (m[0] > 0) {
                 st_beta_ls bl;
                 ls_estimate(tau, m, nt, o->no_transient_loss, &bl);
-                if (bl.rule == ST_BETA_MEAN_FINAL) L->boot_mean_final++;
-                else L->boot_least_squares++;
-                if (isfinite(bl.beta)) {
+                if (isfinite(bl.beta)) { /* counted by its rule only when it gave a beta: the counts sum to B */
+                    if (bl.rule == ST_BETA_MEAN_FINAL) L->boot_mean_final++;
+                    else L->boot_least_squares++;
                     lb[nlb] = bl.beta;
                     lf[nlb++] = bl.beta_fraction;
                 } else L->boot_failed++;

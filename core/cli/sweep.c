@@ -54,8 +54,8 @@ static void print_report(FILE *f, const char *label, const st_beta_report *r, in
     const st_beta_surv *S = &r->survival;
     char a[32], b[32], c[32], d[32], e[32], g[32], h[32], i[32];
     fprintf(f, "%s\n", label);
-    fprintf(f, "  %d seeds%s, %d samples over %.6g h after release; mean m(0) = %.2f, m(T) = %.2f, loss %.1f%%\n",
-            r->nseeds, nfailed ? " (failed seeds excluded)" : "", r->nt, r->t_span, r->m0, r->mT, 100 * r->mean_loss);
+    fprintf(f, "  %d seed%s%s, %d samples over %.6g h after release; mean m(0) = %.2f, m(T) = %.2f, loss %.1f%%\n",
+            r->nseeds, r->nseeds == 1 ? "" : "s", nfailed ? " (failed seeds excluded)" : "", r->nt, r->t_span, r->m0, r->mT, 100 * r->mean_loss);
     fmt_num(a, sizeof a, "%.2f", L->beta);
     fmt_num(b, sizeof b, "%.2f", L->beta_boot.se);
     fmt_num(c, sizeof c, "%.2f", L->beta_boot.lo);
@@ -68,6 +68,12 @@ static void print_report(FILE *f, const char *label, const st_beta_report *r, in
     fmt_num(a, sizeof a, "%.3g", L->fit.rms);
     fprintf(f, "                 fit: %s after %d iterations, rms residual %s cells; bootstrap rules %d least_squares, %d mean_final, %d failed\n",
             gsl_strerror(L->fit.status), L->fit.iterations, a, L->boot_least_squares, L->boot_mean_final, L->boot_failed);
+    {
+        const int used = L->boot_least_squares + L->boot_mean_final, all = used + L->boot_failed;
+        if (all > 0 && 2 * used < all)
+            fprintf(f, "                 note: its interval comes from %d of %d resamples (the rest failed): do not rely "
+                       "on it\n", used, all);
+    }
     fmt_num(a, sizeof a, "%.3f", S->beta);
     fmt_num(b, sizeof b, "%.3f", S->beta_boot.se);
     fmt_num(c, sizeof c, "%.3f", S->beta_boot.lo);
@@ -999,8 +1005,10 @@ int cli_beta(int argc, char **argv) {
             json_t *out = json_pack("{s:s, s:i}", "file", files[fi], "index", k);
             if (lab) json_object_set_new(out, "label", json_string(lab));
             if (st_analysis_series_from_json(src, t0, &ser, &e) || st_beta_estimate(&ser, &bo, &rep, &e)) {
-                if (e.field[0]) fprintf(stderr, "stratum: %s: %s [field: %s]\n", label, e.message, e.field);
-                else fprintf(stderr, "stratum: %s: %s\n", label, e.message);
+                if (!e.field[0]) fprintf(stderr, "stratum: %s: %s\n", label, e.message);
+                else if (t0 > -INFINITY && !strcmp(e.field, "t")) /* the samples --t0 kept */
+                    fprintf(stderr, "stratum: %s: %s [field: t, from --t0 %g]\n", label, e.message, t0);
+                else fprintf(stderr, "stratum: %s: %s [field: %s]\n", label, e.message, e.field);
                 json_object_set_new(out, "error", json_string(e.message));
                 code = code ? code : 1;
             } else {
