@@ -244,6 +244,10 @@ rc_err "sweep --vary with an empty value in its list is a usage error (2)" 2 "em
 rc_err "sweep --vary of one path twice is a usage error (2), not the last list alone" 2 "has a list already" \
   "$bin" sweep relax --seeds 1 --vary forces.repulsion.k=10 --vary forces.repulsion.k=20 --quiet
 
+printf '{"t": [0, 1, 2, 3, 4, 5], "series": [[10, 9, 8, 7, 6, 5], [10, 9, 8, 7]]}' >"$tmp/mm.json"
+rc_err "beta: a seed's series shorter than t is refused naming it (1), not cut to the shortest" 1 "series\[1\] has 4 values" \
+  "$bin" beta "$tmp/mm.json"
+
 # The work-precision report's cost at an error target in evaluations is the
 # same in every run (it follows the rows' evals and errors, not wall times).
 for k in 1 2 3; do
