@@ -685,7 +685,7 @@ int cli_sweep(int argc, char **argv) {
         json_decref(scene);
         return cli_fail("--set", &err);
     }
-    json_decref(sets);
+    json_t *sets_given = sets; /* for the report (its "set"); not freed on the error returns below (exit) */
     json_t *fills = product(vfill, nvf), *overs = product(vary, nv);
     sweep w;
     memset(&w, 0, sizeof w);
@@ -813,6 +813,7 @@ int cli_sweep(int argc, char **argv) {
     json_object_set_new(doc, "stratum", json_string(ST_VERSION));
     json_object_set_new(doc, "command", json_string("sweep"));
     json_object_set_new(doc, "scene", json_string(scene_arg));
+    json_object_set_new(doc, "set", sets_given); /* the --set overrides the base scene ran with, as given */
     json_object_set_new(doc, "seeds", jseeds);
     json_object_set_new(doc, "t_release", json_real(w.t_rel));
     json_object_set_new(doc, "t_end", json_real(w.t_end));
@@ -822,8 +823,12 @@ int cli_sweep(int argc, char **argv) {
     json_object_set_new(doc, "series_field", json_string("attached_prolif"));
     int code = 0, nfailed_all = 0;
     if (!json_out) {
-        printf("stratum sweep %s: %d seeds (%lld..%lld), release at t = %g h, end %g h; %d parameter set(s); %ld threads, %.1f s wall\n\n",
+        printf("stratum sweep %s: %d seeds (%lld..%lld), release at t = %g h, end %g h; %d parameter set(s); %ld threads, %.1f s wall\n",
                scene_arg, w.nseeds, first, first + w.nseeds - 1, w.t_rel, w.t_end, w.F * w.R, threads, wall);
+        size_t gi;
+        json_t *gv;
+        json_array_foreach(sets_given, gi, gv) printf("  --set %s\n", json_string_value(gv));
+        putchar('\n');
     }
     for (int f = 0; f < w.F; f++)
         for (int r = 0; r < w.R; r++) {

@@ -244,6 +244,11 @@ rc_err "sweep --vary with an empty value in its list is a usage error (2)" 2 "em
 rc_err "sweep --vary of one path twice is a usage error (2), not the last list alone" 2 "has a list already" \
   "$bin" sweep relax --seeds 1 --vary forces.repulsion.k=10 --vary forces.repulsion.k=20 --quiet
 
+check "sweep's report records the --set overrides it ran with" py "$tmp/pf.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))["set"]
+sys.exit(0 if len(s) == 1 and s[0].startswith("phases=") else 1)
+PY
 printf '{"t": [0, 1, 2, 3, 4, 5], "series": [[10, 9, 8, 7, 6, 5], [10, 9, 8, 7]]}' >"$tmp/mm.json"
 rc_err "beta: a seed's series shorter than t is refused naming it (1), not cut to the shortest" 1 "series\[1\] has 4 values" \
   "$bin" beta "$tmp/mm.json"
