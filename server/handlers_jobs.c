@@ -107,18 +107,14 @@ void sd_h_jobs_create(sd_req *r) {
     st_sim *sim = from ? sd_sim_from_snapshot(r, from, set, origin, sizeof origin)
                        : sd_sim_from_scene(r, scene, set, seed, origin, sizeof origin);
     if (!sim) return;
-    if (start) { /* the checks sd_job_go makes, before the job exists: a rejected request leaves none behind */
-        const double t = st_sim_time(sim);
-        if (st_sim_finished(sim)) {
+    if (start) { /* sd_job_go's checks before the job exists: a rejected request leaves none behind */
+        char msg[256];
+        const char *f = NULL, *ecode =
+            sd_go_check(from ? "the snapshot" : "the scene", st_sim_finished(sim), st_sim_time(sim), st_sim_dt(sim),
+                        until ? SD_GO_UNTIL : SD_GO_END, until ? json_number_value(until) : 0, msg, sizeof msg, &f);
+        if (ecode) {
             st_sim_free(sim);
-            sd_reply_error(r, "wrong_state", "start", "the %s has reached the end of its protocol (t = %g h)",
-                           from ? "snapshot" : "scene", t);
-            return;
-        }
-        if (until && !(json_number_value(until) > t + 1e-9)) {
-            st_sim_free(sim);
-            sd_reply_error(r, "bad_field", "until_hours", "until_hours = %g is not after the job's time t = %.17g h",
-                           json_number_value(until), t);
+            sd_reply_error(r, ecode, f ? f : "start", "%s", msg);
             return;
         }
     }

@@ -484,6 +484,20 @@ void sd_jobs_free_all(void) {
 
 /* ----- commands ------------------------------------------------------------------ */
 
+const char *sd_go_check(const char *what, int finished, double t, double dt, sd_go_kind kind, double amount, char *msg,
+                        size_t cap, const char **field) {
+    if (finished) {
+        snprintf(msg, cap, "%s has reached the end of its protocol (t = %g h)", what, t);
+        return "wrong_state";
+    }
+    if (kind == SD_GO_UNTIL && !(amount > t + sd_time_eps(amount, dt))) {
+        snprintf(msg, cap, "until_hours = %g is not after the job's time t = %.17g h", amount, t);
+        *field = "until_hours";
+        return "bad_field";
+    }
+    return NULL;
+}
+
 const char *sd_job_go(sd_job *j, sd_go_kind kind, double amount, int wait, char *msg, size_t cap,
                       const char **field) {
     *field = NULL;
@@ -501,13 +515,10 @@ const char *sd_job_go(sd_job *j, sd_go_kind kind, double amount, int wait, char 
     } else if (j->state == SD_RUNNING) {
         snprintf(msg, cap, "job %s is running; pause it first", j->id);
         code = "wrong_state";
-    } else if (j->finished) {
-        snprintf(msg, cap, "job %s has reached the end of its protocol (t = %g h)", j->id, j->t);
-        code = "wrong_state";
-    } else if (kind == SD_GO_UNTIL && !(amount > j->t + sd_time_eps(amount, j->dt))) {
-        snprintf(msg, cap, "until_hours = %g is not after the job's time t = %.17g h", amount, j->t);
-        *field = "until_hours";
-        code = "bad_field";
+    } else {
+        char what[48];
+        snprintf(what, sizeof what, "job %s", j->id);
+        code = sd_go_check(what, j->finished, j->t, j->dt, kind, amount, msg, cap, field);
     }
     if (code) {
         pthread_mutex_unlock(&j->mu);

@@ -202,6 +202,10 @@ typedef enum { SD_GO_STEPS, SD_GO_HOURS, SD_GO_UNTIL, SD_GO_END, SD_GO_RESUME } 
 /* Start stepping in the job's thread. Returns NULL on success or an error
  * code ("wrong_state", "bad_field") with a message in msg (and the field in
  * *field). When wait, blocks until the job stops running. */
+/* The state checks of sd_job_go on their own (a finished protocol, until_hours not ahead), for a job
+ * not yet created (what names it in the message): NULL, or the error code with msg and *field. */
+const char *sd_go_check(const char *what, int finished, double t, double dt, sd_go_kind kind, double amount, char *msg,
+                        size_t cap, const char **field);
 const char *sd_job_go(sd_job *j, sd_go_kind kind, double amount, int wait,
                       char *msg, size_t msgcap, const char **field);
 /* Pause a running job at the next step boundary; returns once it stopped.
