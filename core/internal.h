@@ -497,6 +497,8 @@ static inline double st_anchor_vector(const st_sim *s, const double *r, int i, d
 /* The guard's common case: no coordinate moved by more than this (below
  * movement_threshold / sqrt 3 by more than the rounding), so no cell by more
  * than the threshold. */
+/* The pair forces' cut-off, CD: 2 with adhesion (d < 2 l), 1 with repulsion alone. */
+static inline double st_pair_cutoff(const st_params *p) { return p->has_adhesion ? 2.0 : 1.0; }
 static inline double st_guard_c(const st_params *p) { return p->movement_threshold * 0.5773; }
 
 /* The chunk of the per-step scans (sim.c, forces.c): the exact pass of an

@@ -263,7 +263,7 @@ st_status st_params_parse(json_t *scene, st_params *p, const char *prefix, st_er
         return st_error_set(err, ST_ERR_INVALID, f, "'%s': the cycle length must be positive", f);
     }
     {
-        const double rc = p->has_adhesion ? 2.0 : 1.0; /* the cut-off (st_sim_derive) */
+        const double rc = st_pair_cutoff(p);
         if ((p->has_repulsion || p->has_adhesion) && (p->width < rc || p->depth < rc)) {
             join(f, sizeof f, prefix, p->width < rc ? "domain.width" : "domain.depth");
             return st_error_set(err, ST_ERR_INVALID, f,
@@ -369,11 +369,6 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
                     rc = st_error_set(err, ST_ERR_INVALID, f, "'%s': a phase cannot change %s", f, k);
                     break;
                 }
-                if (strcmp(k, "domain") == 0 || strcmp(k, "domain.width") == 0 || strcmp(k, "domain.depth") == 0) {
-                    rc = st_error_set(err, ST_ERR_INVALID, f,
-                                      "'%s': a phase cannot change the periodic base (domain.width, domain.depth)", f);
-                    break;
-                }
                 if (st_scene_override(base, k, v, &e2)) {
                     rc = st_error_set(err, ST_ERR_INVALID, f, "'%s': %s", f, e2.message);
                     break;
@@ -398,6 +393,14 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
                 }
             }
             rc = st_error_set(err, e3.code, f, "%s", e3.message);
+            break;
+        }
+        if (i > 0 && (ph[i].p.width != ph[0].p.width || ph[i].p.depth != ph[0].p.depth)) {
+            /* the cells' periodic images would no longer match the box (by the built values, so a
+             * phase's "domain.width" and its "domain": {...} are caught alike) */
+            snprintf(pre, sizeof pre, "phases[%d].set", i);
+            rc = st_error_set(err, ST_ERR_INVALID, pre,
+                              "'%s': a phase cannot change the periodic base (domain.width, domain.depth)", pre);
             break;
         }
     }

@@ -38,7 +38,7 @@ static void set_phase(st_sim *s, int k) {
  * kernel's pair-law table (refitted only if its parameters changed). Every
  * change of s->P goes through here (set_phase, the snapshot restore). */
 void st_sim_derive(st_sim *s) {
-    s->rc = s->P->has_adhesion ? 2.0 : 1.0;
+    s->rc = st_pair_cutoff(s->P);
     st_law_table_set(&s->law, s->P, s->rc);
 }
 

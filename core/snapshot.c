@@ -240,7 +240,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         s->attached[i] = json_is_boolean(va) ? json_is_true(va) : json_integer_value(va) ? 1 : 0;
         s->sib[i] = (int)j;
     }
-    if (n > 1) { /* unique ids: a sorted copy (the velocities' scratch is not read yet) */
+    if (n > 1) { /* unique ids: a sorted copy */
         long long *idc = malloc(sizeof(long long) * (size_t)n);
         if (!idc) {
             st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
@@ -287,10 +287,6 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     }
     if (!json_is_integer(json_object_get(snap, "steps")) || s->steps < 0) {
         bad(err, "steps", "must be a non-negative integer");
-        goto fail;
-    }
-    if (s->k_dt < 0) {
-        bad(err, "k_dt", "must be a non-negative integer");
         goto fail;
     }
     {

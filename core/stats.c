@@ -161,7 +161,7 @@ static const char *chatter_warning(const st_sim *s, char *buf, size_t cap) {
     for (int i = 1; i < s->nsamples; i++) {
         /* Taken at another dt (before a set or a phase changed it; the sample at the change itself
          * too, which comes before it in the step): not the current dt's. */
-        if (s->t_dt0 > 0 ? s->samples[i - 1].t <= s->t_dt0 + 1e-9 : s->samples[i - 1].t < -1e-9) continue;
+        if (s->t_dt0 > 0 && s->samples[i - 1].t <= s->t_dt0 + 1e-9) continue;
         double a = s->samples[i - 1].stability_margin_est, b = s->samples[i].stability_margin_est;
         if (a > 2 && b > 2) {
             if (!n++) t0 = s->samples[i - 1].t;
