@@ -59,7 +59,10 @@ async function startDaemon(port, stateDir, args) {
     const end = Date.now() + 10000;
     while (!gone && Date.now() < end) {
       const up = await fetch(`http://127.0.0.1:${port}/health`).then((r) => r.ok, () => false);
-      if (up) return d;
+      // The daemon answers /health before --demo has created its job: wait for j1 too.
+      const ready = up && (!args.includes('--demo') ||
+        await fetch(`http://127.0.0.1:${port}/jobs/j1`).then((r) => r.ok, () => false));
+      if (ready) return d;
       await sleep(100);
     }
     await stopDaemon(d);
