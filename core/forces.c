@@ -1072,23 +1072,29 @@ static void rotational_forces(const st_sim *s, const double *pos, double *f) {
 
 void st_rhs(st_sim *s, const double *pos, double *vel) {
     const st_params *p = s->P;
-    memset(vel, 0, sizeof(double) * 3 * (size_t)s->n);
+    const size_t bytes = sizeof(double) * 3 * (size_t)s->n;
     s->nevals++;
     if (p->has_repulsion || p->has_adhesion) {
         pctx c;
         ctx_init(s, &c);
         double skin = s->nl.skin_set == 0 ? ST_NL_SKIN : s->nl.skin_set;
         if (skin > 0 && (st_nlist_update(s, pos) || st_nlist_build(s, pos, skin) == 0)) {
-            /* parallel: the threaded kernel, the same bits for any thread count (see pairs_threaded) */
+            /* parallel: the threaded kernel, the same bits for any thread count (see pairs_threaded); it
+             * writes every cell's force (from +0), so vel needs no zeroing first */
             if (!((p->threads > 1 || s->nl.par_force) && s->n >= ST_PAR_MIN &&
-                  pairs_threaded(s, pos, vel, &c, p->threads) == 0))
+                  pairs_threaded(s, pos, vel, &c, p->threads) == 0)) {
+                memset(vel, 0, bytes);
                 pairs_verlet(s, pos, vel, &c);
-        } else if (bins_build(s, pos) == 0)
-            pairs_loop(s, pos, vel, &c, 0); /* the plain cell list (no list, or out of memory) */
+            }
+        } else {
+            memset(vel, 0, bytes);
+            if (bins_build(s, pos) == 0) pairs_loop(s, pos, vel, &c, 0); /* the plain cell list (no list, or out of memory) */
+        }
         s->npairs = c.npairs;
         s->clamps += c.clamps;
         s->zero_dist += c.zero;
-    }
+    } else
+        memset(vel, 0, bytes);
     if (p->has_membrane_adhesion) membrane_forces(s, pos, vel);
     if (p->has_rotational) rotational_forces(s, pos, vel);
     /* eta = 1: velocities equal forces. */
