@@ -507,6 +507,24 @@ static json_t *boot_json(const st_beta_boot *b) {
     return json_pack("{s:o, s:o, s:i}", "se", num(b->se), "ci", ci, "n", b->n);
 }
 
+int st_beta_notes(const st_beta_report *r, char notes[][ST_BETA_NOTE_LEN]) {
+    const st_beta_ls *L = &r->least_squares;
+    int k = 0;
+    if (L->rule == ST_BETA_LEAST_SQUARES && L->beta < 0)
+        snprintf(notes[k++], ST_BETA_NOTE_LEN,
+                 "least-squares beta is below 0: the mean has not levelled off in the window (run longer after the "
+                 "release, or read the survival estimate)");
+    if (L->rule == ST_BETA_MEAN_FINAL)
+        snprintf(notes[k++], ST_BETA_NOTE_LEN,
+                 "the mean lost less than the threshold, so beta is m(T) and the fit is not used (its status is GSL's)");
+    const int used = L->boot_least_squares + L->boot_mean_final, all = used + L->boot_failed;
+    if (all > 0 && 2 * used < all)
+        snprintf(notes[k++], ST_BETA_NOTE_LEN,
+                 "the least-squares interval comes from %d of %d resamples (the rest failed): do not rely on it", used,
+                 all);
+    return k;
+}
+
 json_t *st_beta_report_json(const st_beta_report *r) {
     const st_beta_ls *L = &r->least_squares;
     const st_beta_surv *S = &r->survival;
@@ -533,7 +551,10 @@ json_t *st_beta_report_json(const st_beta_report *r) {
                             (json_int_t)r->options.rng_seed, "level", r->options.level, "no_transient_loss",
                             r->options.no_transient_loss, "survival_likelihood",
                             r->options.interval_censored ? "interval" : "density");
-    return json_pack("{s:i, s:i, s:o, s:o, s:o, s:o, s:o, s:o, s:o}", "nseeds", r->nseeds, "nt", r->nt, "t_span",
+    char nb[4][ST_BETA_NOTE_LEN];
+    json_t *notes = json_array();
+    for (int k = 0, m = st_beta_notes(r, nb); k < m; k++) json_array_append_new(notes, json_string(nb[k]));
+    return json_pack("{s:i, s:i, s:o, s:o, s:o, s:o, s:o, s:o, s:o, s:o}", "nseeds", r->nseeds, "nt", r->nt, "t_span",
                      num(r->t_span), "m0", num(r->m0), "mT", num(r->mT), "mean_loss", num(r->mean_loss), "options", opt,
-                     "least_squares", ls, "survival", sv);
+                     "least_squares", ls, "survival", sv, "notes", notes);
 }

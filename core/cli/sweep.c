@@ -68,12 +68,6 @@ static void print_report(FILE *f, const char *label, const st_beta_report *r, in
     fmt_num(a, sizeof a, "%.3g", L->fit.rms);
     fprintf(f, "                 fit: %s after %d iterations, rms residual %s cells; bootstrap rules %d least_squares, %d mean_final, %d failed\n",
             gsl_strerror(L->fit.status), L->fit.iterations, a, L->boot_least_squares, L->boot_mean_final, L->boot_failed);
-    {
-        const int used = L->boot_least_squares + L->boot_mean_final, all = used + L->boot_failed;
-        if (all > 0 && 2 * used < all)
-            fprintf(f, "                 note: its interval comes from %d of %d resamples (the rest failed): do not rely "
-                       "on it\n", used, all);
-    }
     fmt_num(a, sizeof a, "%.3f", S->beta);
     fmt_num(b, sizeof b, "%.3f", S->beta_boot.se);
     fmt_num(c, sizeof c, "%.3f", S->beta_boot.lo);
@@ -86,6 +80,8 @@ static void print_report(FILE *f, const char *label, const st_beta_report *r, in
             c, d, e, g, h);
     fprintf(f, "                 MLE: %s after %d iterations, log L %s; %ld cells, %ld lost, %ld survive; %d bootstrap failed\n",
             S->status, S->iterations, i, S->cells, S->losses, S->survivors, S->boot_failed);
+    char nb[4][ST_BETA_NOTE_LEN];
+    for (int k = 0, m = st_beta_notes(r, nb); k < m; k++) fprintf(f, "  note: %s\n", nb[k]);
 }
 
 /* The options shared by sweep and beta: 1 when a is one (taken), 0 when not,

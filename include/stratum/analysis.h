@@ -152,7 +152,15 @@ typedef struct st_beta_report {
 st_status st_beta_estimate(const st_beta_series *d, const st_beta_options *o, st_beta_report *r,
                            st_error *err);
 
-/* The report as JSON (new reference); NANs are written as null. */
+/* The report's caveats, one sentence each (at most 4, ST_BETA_NOTE_LEN
+ * bytes each, NUL-terminated): a negative least-squares beta, a fit that
+ * the rule did not use, an interval from fewer than half of the
+ * resamples. Returns how many. The text and JSON reports both carry them. */
+#define ST_BETA_NOTE_LEN 200
+int st_beta_notes(const st_beta_report *r, char notes[][ST_BETA_NOTE_LEN]);
+
+/* The report as JSON (new reference); NANs are written as null; the notes
+ * (st_beta_notes) under "notes". */
 json_t *st_beta_report_json(const st_beta_report *r);
 
 #ifdef __cplusplus

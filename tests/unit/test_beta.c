@@ -89,6 +89,9 @@ static void test_recovery(void) {
     json_t *j = st_beta_report_json(&r);
     CHECK(j && !strcmp(json_string_value(json_object_get(json_object_get(j, "survival"), "rule")), "survival"),
           "report JSON names the rule");
+    char nb[4][ST_BETA_NOTE_LEN];
+    CHECK(st_beta_notes(&r, nb) == 0 && json_array_size(json_object_get(j, "notes")) == 0,
+          "a sound estimate has no notes");
     json_decref(j);
     st_beta_series_free(&s);
 
@@ -116,6 +119,15 @@ static void test_mean_final(void) {
     CHECK(r.least_squares.rule == ST_BETA_MEAN_FINAL, "rule switches to mean_final (%s)", st_beta_rule_name(r.least_squares.rule));
     CHECK_NEAR(r.least_squares.beta, r.mT, 1e-12, "mean_final beta is the mean final count");
     CHECK(isnan(r.least_squares.lambda), "mean_final reports no lambda");
+    {
+        char nb[4][ST_BETA_NOTE_LEN];
+        json_t *j = st_beta_report_json(&r);
+        json_t *nj = json_object_get(j, "notes");
+        CHECK(st_beta_notes(&r, nb) == 1 && strstr(nb[0], "not used") && json_array_size(nj) == 1 &&
+                  !strcmp(json_string_value(json_array_get(nj, 0)), nb[0]),
+              "mean_final: one note, that the fit is not used (%s)", nb[0]);
+        json_decref(j);
+    }
     /* Just above the threshold the fit decides. */
     o.no_transient_loss = 0.01;
     CHECK(st_beta_estimate(&s, &o, &r, &e) == ST_OK && r.least_squares.rule == ST_BETA_LEAST_SQUARES,
@@ -127,6 +139,31 @@ static void test_mean_final(void) {
     o.bootstrap = 10;
     CHECK(st_beta_estimate(&s, &o, &r, &e) == ST_OK && r.survival.beta == 1 && !strcmp(r.survival.status, "no_losses"),
           "no losses: survival beta = 1 (%s)", r.survival.status);
+    st_beta_series_free(&s);
+}
+
+/* A mean that decays towards -20 (m = 100 e^{-t/100} - 20 over 50 h, both
+ * seeds alike): the fit's beta is -20 and the report says what that means. */
+static void test_negative_beta(void) {
+    st_beta_series s;
+    const int nt = 26;
+    st_beta_series_alloc(&s, 2, nt, NULL);
+    for (int k = 0; k < nt; k++) {
+        s.t[k] = 2.0 * k;
+        s.p[k] = s.p[nt + k] = 100 * exp(-s.t[k] / 100) - 20;
+    }
+    st_beta_options o;
+    st_beta_options_init(&o);
+    o.bootstrap = 10;
+    st_beta_report r;
+    st_error e = {0};
+    CHECK(st_beta_estimate(&s, &o, &r, &e) == ST_OK, "estimate runs (%s)", e.message);
+    CHECK(r.least_squares.rule == ST_BETA_LEAST_SQUARES, "rule least_squares (%s)",
+          st_beta_rule_name(r.least_squares.rule));
+    CHECK_NEAR(r.least_squares.beta, -20, 1e-4, "the fit recovers the asymptote -20");
+    char nb[4][ST_BETA_NOTE_LEN];
+    int m = st_beta_notes(&r, nb);
+    CHECK(m >= 1 && strstr(nb[0], "below 0"), "a note says the beta is below 0 (%d notes: %s)", m, m ? nb[0] : "");
     st_beta_series_free(&s);
 }
 
@@ -163,6 +200,7 @@ int main(void) {
     test_events();
     test_recovery();
     test_mean_final();
+    test_negative_beta();
     test_bootstrap_reproducible();
     return CHECK_DONE();
 }
