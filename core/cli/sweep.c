@@ -1005,6 +1005,18 @@ int cli_beta(int argc, char **argv) {
             st_error e = {0};
             json_t *out = json_pack("{s:s, s:i}", "file", files[fi], "index", k);
             if (lab) json_object_set_new(out, "label", json_string(lab));
+            /* What the series came from, as the sweep's report said it: the scene, and the set's seeds and
+             * overrides (a plain {t, series} document has none of them). */
+            if (json_is_array(sets)) {
+                json_t *sc = json_object_get(doc, "scene"), *ss = json_object_get(doc, "set");
+                if (json_is_string(sc)) json_object_set(out, "scene", sc);
+                if (ss) json_object_set(out, "sweep_set", ss); /* the sweep's --set, for every set */
+                static const char *keep[] = {"seeds", "set", "fill_set"};
+                for (size_t q = 0; q < sizeof keep / sizeof keep[0]; q++) {
+                    json_t *v = json_object_get(src, keep[q]);
+                    if (v) json_object_set(out, keep[q], v);
+                }
+            }
             if (st_analysis_series_from_json(src, t0, &ser, &e) || st_beta_estimate(&ser, &bo, &rep, &e)) {
                 if (!e.field[0]) fprintf(stderr, "stratum: %s: %s\n", label, e.message);
                 else if (t0 > -INFINITY && !strcmp(e.field, "t")) /* the samples --t0 kept */

@@ -63,6 +63,13 @@ import json, sys
 v, b = (json.load(open(f)) for f in sys.argv[1:3])
 sys.exit(0 if [s["beta"] for s in v["sets"]] == [r["beta"] for r in b["results"]] else 1)
 PY
+check "beta --json carries each set's scene, seeds and overrides from the sweep's report" py "$tmp/v.json" "$tmp/b.json" <<'PY'
+import json, sys
+v, b = (json.load(open(f)) for f in sys.argv[1:3])
+ok = all(r["scene"] == v["scene"] and r["sweep_set"] == v["set"] and r["seeds"] == s["seeds"] and r["set"] == s["set"] and r["fill_set"] == s["fill_set"]
+         for s, r in zip(v["sets"], b["results"]))
+sys.exit(0 if ok and len(b["results"]) == 2 and b["results"][1]["set"] != b["results"][0]["set"] else 1)
+PY
 printf '{"t": [0, 10, 20, 30, 40, 50], "series": [[10, 8, 7, 6, 6, 6], [10, 9, 7, 7, 6, 6], [10, 9, 8, 6, 6, 5]]}' >"$tmp/simple.json"
 "$bin" beta "$tmp/simple.json" >"$tmp/s.txt" 2>&1
 check "beta on a simple {t, series} document" grep -q "least squares" "$tmp/s.txt"
