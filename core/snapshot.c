@@ -113,6 +113,52 @@ static st_status bad(st_error *err, const char *field, const char *what) {
     return st_error_set(err, ST_ERR_INVALID, field, "snapshot: '%s' %s", field, what);
 }
 
+/* GSL's mt19937 state (its mt.c: unsigned long mt[624]; int mti): words of
+ * 32 bits and an index 0 .. 624. Other words make gsl_rng_uniform return
+ * values beyond [0, 1), another index reads beyond the state (a fuzzer's
+ * find). Where the layout differs (another ABI), only the length was checked. */
+typedef struct {
+    unsigned long mt[624];
+    int mti;
+} mt_layout;
+
+static int mt_state_ok(const unsigned char *st, size_t rs) {
+    if (rs != sizeof(mt_layout)) return 1;
+    mt_layout m;
+    memcpy(&m, st, sizeof m);
+    for (int k = 0; k < 624; k++)
+        if (m.mt[k] > 0xffffffffUL) return 0;
+    return m.mti >= 0 && m.mti <= 624;
+}
+
+/* A whole number >= 0 that a double holds exactly. */
+static int whole(double x) { return x >= 0 && x <= 9007199254740992.0 && x == floor(x); }
+
+/* A sample row of the stats: the fields of st_sample from t on, as the
+ * snapshot writes them (an older snapshot's rows lack the last,
+ * stability_margin_est: NaN, not recorded). Counts are whole numbers >= 0,
+ * t is >= 0, after the previous row's and not after the snapshot's t; the
+ * other fields are numbers or null (not finite when written). */
+static st_status sample_row(json_t *row, double *v, double tprev, double tnow, int i, st_error *err) {
+    enum { N = ST_NSAMPLE_FIELDS - 1 };
+    char f[48];
+    snprintf(f, sizeof f, "stats.samples[%d]", i);
+    const size_t m = json_array_size(row);
+    if (!json_is_array(row) || m < N - 1 || m > N) return bad(err, f, "must be an array of 19 numbers (18 in older snapshots)");
+    for (int k = 0; k < N; k++) {
+        json_t *x = json_array_get(row, (size_t)k);
+        const int count = (k >= 1 && k <= 6) || (k >= 14 && k <= 17);
+        if (x && !json_is_number(x) && !(json_is_null(x) && k > 0 && !count))
+            return bad(err, f, "holds a value that is not a number");
+        v[k] = jget(x);
+        if (count && !whole(v[k]))
+            return bad(err, f, "holds a count that is not a whole number >= 0");
+    }
+    if (!(v[0] >= 0) || !(v[0] > tprev) || !(v[0] <= tnow + 1e-9 * (1 + fabs(tnow))))
+        return bad(err, f, "has a time t that is not >= 0, after the previous sample's and not after the snapshot's");
+    return ST_OK;
+}
+
 static st_status read_darray(json_t *o, const char *key, double *dst, int n, int stride, int finite, st_error *err) {
     json_t *a = json_object_get(o, key);
     char f[64];
@@ -322,6 +368,10 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
         }
         st[k] = (unsigned char)(((a - HEX) << 4) | (b - HEX));
     }
+    if (!mt_state_ok(st, rs)) {
+        bad(err, "rng.state", "is not a state of mt19937 (32-bit words and an index 0..624)");
+        goto fail;
+    }
     json_t *cn = json_object_get(snap, "counters");
     {
         const char *ck;
@@ -362,31 +412,65 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     for (size_t i = 0; i < ns; i++) {
         json_t *row = json_array_get(samples, i);
         double *v = &s->samples[i].t;
-        /* Rows of older snapshots are shorter (stability_margin_est came last): NaN = not recorded. */
-        for (int k = 0; k < ST_NSAMPLE_FIELDS - 1; k++) v[k] = jget(json_array_get(row, (size_t)k));
+        if (sample_row(row, v, i ? s->samples[i - 1].t : -INFINITY, s->t, (int)i, err))
+            goto fail;
     }
     s->nsamples = (int)ns;
     json_t *ht = json_object_get(stats, "height_t"), *hz = json_object_get(stats, "height_z");
+    if ((ht || hz) && (!json_is_array(ht) || !json_is_array(hz) || json_array_size(ht) != json_array_size(hz))) {
+        bad(err, "stats.height_z", "must be an array with one value per entry of stats.height_t");
+        goto fail;
+    }
     for (size_t i = 0; i < json_array_size(hz); i++) {
+        const double tz = jget(json_array_get(ht, i)), z = jget(json_array_get(hz, i));
+        if (!isfinite(z) || !(tz >= 0 && tz <= s->t + 1e-9 * (1 + fabs(s->t)))) {
+            bad(err, isfinite(z) ? "stats.height_t" : "stats.height_z",
+                "holds a value that is not a finite number (a height, or a time >= 0 not after the snapshot's)");
+            goto fail;
+        }
         if (s->nheights == s->heights_cap) {
             int cap = s->heights_cap ? 2 * s->heights_cap : 256;
-            s->height_t = realloc(s->height_t, sizeof(double) * (size_t)cap);
-            s->height_z = realloc(s->height_z, sizeof(double) * (size_t)cap);
-            if (!s->height_t || !s->height_z) {
+            double *a = realloc(s->height_t, sizeof(double) * (size_t)cap);
+            if (a) s->height_t = a;
+            double *b = a ? realloc(s->height_z, sizeof(double) * (size_t)cap) : NULL;
+            if (b) s->height_z = b;
+            if (!a || !b) {
                 st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
                 goto fail;
             }
             s->heights_cap = cap;
         }
-        s->height_t[s->nheights] = jget(json_array_get(ht, i));
-        s->height_z[s->nheights] = jget(json_array_get(hz, i));
+        s->height_t[s->nheights] = tz;
+        s->height_z[s->nheights] = z;
         s->nheights++;
     }
+    /* The histogram of those heights: one count per bin, and those under and over its range; every
+     * height is counted once. */
     json_t *hist = json_object_get(stats, "height_hist");
-    for (size_t b = 0; b < s->height_hist->n && b < json_array_size(hist); b++)
-        s->height_hist->bin[b] = jget(json_array_get(hist, b));
+    double total = 0;
+    if (!json_is_array(hist) || json_array_size(hist) != s->height_hist->n) {
+        bad(err, "stats.height_hist", "must be an array of 40 counts");
+        goto fail;
+    }
+    for (size_t b = 0; b < s->height_hist->n; b++) {
+        const double c = jget(json_array_get(hist, b));
+        if (!whole(c)) {
+            bad(err, "stats.height_hist", "holds a count that is not a whole number >= 0");
+            goto fail;
+        }
+        s->height_hist->bin[b] = c;
+        total += c;
+    }
     s->height_under = jget(json_object_get(stats, "height_under"));
     s->height_over = jget(json_object_get(stats, "height_over"));
+    if (!whole(s->height_under) || !whole(s->height_over)) {
+        bad(err, whole(s->height_under) ? "stats.height_over" : "stats.height_under", "must be a whole number >= 0");
+        goto fail;
+    }
+    if (total + s->height_under + s->height_over != (double)s->nheights) {
+        bad(err, "stats.height_hist", "counts do not add up with height_under and height_over to the heights listed");
+        goto fail;
+    }
     s->next_sample = jget(json_object_get(stats, "next_sample"));
     if (!isfinite(s->next_sample)) s->next_sample = s->t;
     if (overrides && st_sim_set(s, overrides, err)) goto fail;

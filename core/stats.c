@@ -139,9 +139,9 @@ static json_t *sample_json(const st_sample *o) {
     for (int k = 0; k < NFIELDS; k++) {
         double x = v[k];
         /* Counts as integers, the rest as reals. */
-        if (k >= 1 && k <= 6) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
-        else if (k == 14 || k == 15 || k == 16 || k == 17) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
-        else json_object_set_new(j, st_sample_names[k], isfinite(x) ? json_real(x) : json_null()); /* NaN: not in an old snapshot */
+        if (!isfinite(x)) json_object_set_new(j, st_sample_names[k], json_null()); /* NaN: not in an old snapshot */
+        else if ((k >= 1 && k <= 6) || (k >= 14 && k <= 17)) json_object_set_new(j, st_sample_names[k], json_integer((json_int_t)x));
+        else json_object_set_new(j, st_sample_names[k], json_real(x));
     }
     return j;
 }

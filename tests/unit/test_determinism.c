@@ -301,6 +301,91 @@ static void test_snapshots(void) {
         st_sim *r = st_sim_from_snapshot(snap, NULL, &e);
         CHECK(r != NULL, "the untouched snapshot restores (%s)", e.message);
         st_sim_free(r);
+        /* The statistics' sample rows (a fuzzer's find: a short row made its counts NaN, which the stats
+         * converted to integers, undefined behaviour): each tampered row refused naming it. */
+        {
+            json_t *rows = json_object_get(json_object_get(snap, "stats"), "samples");
+            const size_t last = json_array_size(rows) - 1;
+            CHECK(json_array_size(rows) >= 1, "a snapshot with samples to tamper with (%zu)", json_array_size(rows));
+            static const struct {
+                int k;            /* field index, -1: the whole row, -2: drop the last two fields */
+                const char *json; /* its new value */
+            } R[] = {{-1, "5"}, {-2, ""}, {1, "-1"}, {1, "2.5"}, {15, "null"}, {2, "\"x\""}, {0, "1e9"}, {0, "-1"}};
+            for (size_t q = 0; q < sizeof R / sizeof R[0]; q++) {
+                json_t *t = json_deep_copy(snap), *tr = json_object_get(json_object_get(t, "stats"), "samples");
+                json_t *row = json_array_get(tr, last);
+                if (R[q].k == -1) json_array_set_new(tr, last, json_integer(5));
+                else if (R[q].k == -2) {
+                    json_array_remove(row, json_array_size(row) - 1);
+                    json_array_remove(row, json_array_size(row) - 1);
+                } else
+                    json_array_set_new(row, (size_t)R[q].k, json_loads(R[q].json, JSON_DECODE_ANY, NULL));
+                char want[48];
+                snprintf(want, sizeof want, "stats.samples[%zu]", last);
+                memset(&e, 0, sizeof e);
+                r = st_sim_from_snapshot(t, NULL, &e);
+                CHECK(!r && e.code == ST_ERR_INVALID && !strcmp(e.field, want),
+                      "a sample row with field %d = %s refused naming '%s' (got '%s': %s)", R[q].k, R[q].json, want,
+                      e.field, e.message);
+                st_sim_free(r);
+                json_decref(t);
+            }
+            /* The heights at the end of M and their histogram: every height counted once, counts whole. */
+            static const struct {
+                const char *key, *json, *field;
+            } H[] = {{"height_under", "-1", "stats.height_under"},  {"height_over", "0.5", "stats.height_over"},
+                     {"height_hist", "[]", "stats.height_hist"},     {"height_hist", "=+1", "stats.height_hist"},
+                     {"height_z", "[\"x\"]", "stats.height_z"},   {"height_t", "[1, 2, 3]", "stats.height_z"}};
+            for (size_t q = 0; q < sizeof H / sizeof H[0]; q++) {
+                json_t *t = json_deep_copy(snap), *st = json_object_get(t, "stats");
+                if (!strcmp(H[q].json, "=+1")) { /* one more in the first bin than heights listed */
+                    json_t *b = json_object_get(st, H[q].key);
+                    json_array_set_new(b, 0, json_real(json_number_value(json_array_get(b, 0)) + 1));
+                } else if (!strcmp(H[q].key, "height_z")) { /* one height, not a number, at t = 0 */
+                    json_object_set_new(st, "height_z", json_loads(H[q].json, 0, NULL));
+                    json_object_set_new(st, "height_t", json_pack("[f]", 0.0));
+                } else
+                    json_object_set_new(st, H[q].key, json_loads(H[q].json, JSON_DECODE_ANY, NULL));
+                memset(&e, 0, sizeof e);
+                r = st_sim_from_snapshot(t, NULL, &e);
+                CHECK(!r && e.code == ST_ERR_INVALID && !strcmp(e.field, H[q].field),
+                      "stats.%s = %s refused naming '%s' (got '%s': %s)", H[q].key, H[q].json, H[q].field, e.field,
+                      e.message);
+                st_sim_free(r);
+                json_decref(t);
+            }
+            /* The RNG's state: mt19937's words are 32 bits and its index 0..624 (a fuzzer's find: a word
+             * with high bits made gsl_rng_uniform return 3e9, and a cell's G1 1.2e10 h). */
+            {
+                const char *hex0 = json_string_value(json_object_get(json_object_get(snap, "rng"), "state"));
+                const size_t len = strlen(hex0);
+                for (int q = 0; q < 2; q++) {
+                    char *h = strdup(hex0);
+                    if (q == 0) memcpy(h + 8, "ff", 2); /* word 0's fifth byte (little-endian: its high half) */
+                    else memcpy(h + len - 16, "e8030000", 8); /* mti = 1000 */
+                    json_t *t = json_deep_copy(snap);
+                    json_object_set_new(json_object_get(t, "rng"), "state", json_string(h));
+                    memset(&e, 0, sizeof e);
+                    r = st_sim_from_snapshot(t, NULL, &e);
+                    CHECK(len == 2 * (624 * 8 + 8) && !r && e.code == ST_ERR_INVALID && !strcmp(e.field, "rng.state"),
+                          "an mt19937 state with %s refused naming 'rng.state' (got '%s': %s)",
+                          q ? "index 1000" : "a 64-bit word", e.field, e.message);
+                    st_sim_free(r);
+                    json_decref(t);
+                    free(h);
+                }
+            }
+            /* An older snapshot's row, without stability_margin_est, restores (NaN: not recorded). */
+            json_t *t = json_deep_copy(snap), *tr = json_object_get(json_object_get(t, "stats"), "samples");
+            json_array_remove(json_array_get(tr, last), json_array_size(json_array_get(tr, last)) - 1);
+            memset(&e, 0, sizeof e);
+            r = st_sim_from_snapshot(t, NULL, &e);
+            json_t *js = r ? st_sim_stats_json(r, -INFINITY) : NULL;
+            CHECK(r && js, "a row of an older snapshot (18 fields) restores (%s)", e.message);
+            st_sim_free(r);
+            json_decref(js);
+            json_decref(t);
+        }
         /* An older build's seed 0 (GSL's 4357) is taken as 4357, the same run. */
         json_t *sc0 = json_object_get(snap, "scene");
         json_object_set_new(sc0, "seed", json_integer(0));
