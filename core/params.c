@@ -416,7 +416,7 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
 
 /* ----- set overrides ------------------------------------------------------- */
 
-st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_error *err) {
+static st_status override_in(json_t *scene, const char *path, json_t *value, st_error *err) {
     if (path && *path) { /* a path the table does not know is named whole, not by its first unknown segment */
         char top[64];
         size_t k = strcspn(path, ".");
@@ -454,31 +454,52 @@ st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_e
     return st_scene_set(scene, path, value, err);
 }
 
+/* All or nothing: the override is made on a copy, which then replaces the
+ * scene's contents (the object stays the caller's). */
+st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_error *err) {
+    if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be an object");
+    json_t *copy = json_deep_copy(scene);
+    if (!copy) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    st_status rc = override_in(copy, path, value, err);
+    if (rc == ST_OK && (json_object_clear(scene) || json_object_update(scene, copy)))
+        rc = st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
+    json_decref(copy);
+    return rc;
+}
+
 st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error *err) {
     if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be an object");
     if (!path || !*path) return st_error_set(err, ST_ERR_INVALID, "set", "an override needs a field path");
     char buf[256];
     if (strlen(path) >= sizeof buf) return st_error_set(err, ST_ERR_INVALID, "set", "path too long");
-    strcpy(buf, path);
-    json_t *obj = scene;
-    char *tok = buf;
-    for (;;) {
-        char *dot = strchr(tok, '.');
-        if (!*tok || *tok == '.') return st_error_set(err, ST_ERR_INVALID, path, "bad path '%s' (empty segment)", path);
-        if (!dot) break;
-        *dot = 0;
-        json_t *next = json_object_get(obj, tok);
-        if (!next) {
-            next = json_object();
-            json_object_set_new(obj, tok, next);
-        } else if (!json_is_object(next)) {
-            return st_error_set(err, ST_ERR_INVALID, path, "'%s' crosses a field that is not an object", path);
+    json_t *utf8 = json_string(path); /* NULL: not UTF-8 (jansson's keys must be) */
+    if (!utf8) return st_error_set(err, ST_ERR_INVALID, "set", "the path of an override is not UTF-8 text");
+    json_decref(utf8);
+    if (!value) return st_error_set(err, ST_ERR_INVALID, path, "'%s' has no value", path);
+    /* Two passes over the path: the first only checks it (so that a refusal leaves the scene as it
+     * was), the second creates the missing objects on the way and sets the value. */
+    for (int pass = 0; pass < 2; pass++) {
+        strcpy(buf, path);
+        json_t *obj = scene;
+        char *tok = buf;
+        for (;;) {
+            char *dot = strchr(tok, '.');
+            if (!*tok || *tok == '.') return st_error_set(err, ST_ERR_INVALID, path, "bad path '%s' (empty segment)", path);
+            if (!dot) break;
+            *dot = 0;
+            json_t *next = obj ? json_object_get(obj, tok) : NULL;
+            if (next && !json_is_object(next))
+                return st_error_set(err, ST_ERR_INVALID, path, "'%s' crosses a field that is not an object", path);
+            if (!next && pass == 1) {
+                next = json_object();
+                if (!next || json_object_set_new(obj, tok, next)) return st_error_set(err, ST_ERR_NOMEM, path, "out of memory");
+            }
+            obj = next; /* pass 0: NULL below a missing object (nothing there to cross) */
+            tok = dot + 1;
         }
-        obj = next;
-        tok = dot + 1;
+        if (pass == 1 && json_object_set_new(obj, tok, json_deep_copy(value)))
+            return st_error_set(err, ST_ERR_NOMEM, path, "out of memory setting '%s'", path);
     }
-    if (json_object_set_new(obj, tok, json_deep_copy(value)))
-        return st_error_set(err, ST_ERR_INVALID, path, "cannot set '%s'", path);
     return ST_OK;
 }
 
@@ -493,6 +514,7 @@ st_status st_scene_set_arg(json_t *scene, const char *a, st_error *err) {
     json_error_t je;
     json_t *v = json_loads(eq + 1, JSON_DECODE_ANY, &je);
     if (!v) v = json_string(eq + 1);
+    if (!v) return st_error_set(err, ST_ERR_INVALID, path, "the value of '%s' is neither JSON nor UTF-8 text", path);
     st_status rc = st_scene_override(scene, path, v, err);
     json_decref(v);
     return rc;

@@ -58,6 +58,15 @@ int cli_parse_uint(const char *opt, const char *s, unsigned long long hi, unsign
     return 0;
 }
 
+int cli_push_text(json_t *a, const char *opt, const char *s) {
+    json_t *v = json_string(s);
+    if (!v || json_array_append_new(a, v)) {
+        fprintf(stderr, "stratum: %s '%s' is not UTF-8 text\n", opt, s);
+        return -1;
+    }
+    return 0;
+}
+
 int cli_parse_num(const char *opt, const char *s, double lo, double hi, int lo_open, double *out) {
     char *end = NULL, want[96];
     errno = 0;

@@ -22,6 +22,9 @@ int cli_parse_num(const char *opt, const char *s, double lo, double hi, int lo_o
  * (writable) or whose parent does. Print a message naming opt and return -1. */
 int cli_check_output(const char *opt, const char *path);
 int cli_check_output_dir(const char *opt, const char *path);
+/* s, the value of option opt, appended to the array a as a JSON string; -1
+ * after "stratum: OPT ... is not UTF-8 text" (JSON strings must be). */
+int cli_push_text(json_t *a, const char *opt, const char *s);
 int cli_is_help(const char *a);   /* --help or -h */
 int cli_is_option(const char *a); /* -x or --x (not "-", which is stdin) */
 int cli_integrators(void);

@@ -150,7 +150,7 @@ static int cmd_run(int argc, char **argv) {
         if (!strcmp(a, "--hours")) bad = cli_parse_num(a, NEXT(), 0, DBL_MAX, 0, &hours);
         else if (!strcmp(a, "--steps")) bad = cli_parse_int(a, NEXT(), 0, LONG_MAX, &steps);
         else if (!strcmp(a, "--seed")) bad = cli_parse_int(a, NEXT(), 0, LLONG_MAX, &seed);
-        else if (!strcmp(a, "--set")) json_array_append_new(sets, json_string(NEXT()));
+        else if (!strcmp(a, "--set")) bad = cli_push_text(sets, a, NEXT());
         else if (!strcmp(a, "--dump-cells")) dump = NEXT();
         else if (!strcmp(a, "--stats")) stats = NEXT();
         else if (!strcmp(a, "--snapshot-out")) snap_out = NEXT();

@@ -414,8 +414,14 @@ static int parse_vary(const char *arg, vary_t *v, const char **why) {
         }
         char *tok = strndup(p, len);
         json_t *x = tok ? json_loads(tok, JSON_DECODE_ANY, NULL) : NULL;
-        json_array_append_new(v->values, x ? x : json_string(tok ? tok : ""));
+        if (!x && tok) x = json_string(tok);
         free(tok);
+        if (!x || json_array_append_new(v->values, x)) {
+            *why = "has a value that is neither JSON nor UTF-8 text";
+            json_decref(v->values);
+            v->values = NULL;
+            return -1;
+        }
         if (!c) break;
         p = c + 1;
     }
@@ -596,7 +602,12 @@ int cli_sweep(int argc, char **argv) {
                 json_decref(sets);
                 return 2;
             }
-        } else if (!strcmp(a, "--set")) json_array_append_new(sets, json_string(NEXT()));
+        } else if (!strcmp(a, "--set")) {
+            if (cli_push_text(sets, a, NEXT())) {
+                json_decref(sets);
+                return 2;
+            }
+        }
         else if (!strcmp(a, "--vary") || !strcmp(a, "--vary-fill")) {
             int fill = !strcmp(a, "--vary-fill");
             vary_t *v = fill ? &vfill[nvf] : &vary[nv];

@@ -251,6 +251,14 @@ rc_err "sweep --vary with an empty value in its list is a usage error (2)" 2 "em
 rc_err "sweep --vary of one path twice is a usage error (2), not the last list alone" 2 "has a list already" \
   "$bin" sweep relax --seeds 1 --vary forces.repulsion.k=10 --vary forces.repulsion.k=20 --quiet
 
+# Values that are not UTF-8 text (JSON strings must be) were dropped without a word (a fuzzer's find).
+rc_err "run --set with a value that is not UTF-8 is a usage error (2), not ignored" 2 "is not UTF-8 text" \
+  "$bin" run relax --hours 0.1 --set $'forces.rotational.k_phi=6\x0edg\xc2' --quiet
+rc_err "sweep --set with a value that is not UTF-8 is a usage error (2)" 2 "is not UTF-8 text" \
+  "$bin" sweep relax --seeds 1 --set $'cycle.m=\xc2' --quiet
+rc_err "sweep --vary with a value that is not UTF-8 is a usage error (2), not one value fewer" 2 "neither JSON nor UTF-8" \
+  "$bin" sweep relax --seeds 1 --vary $'forces.repulsion.k=10,\xc2' --quiet
+
 check "sweep's report records the --set overrides it ran with" py "$tmp/pf.json" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))["set"]

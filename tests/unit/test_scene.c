@@ -357,6 +357,26 @@ static void test_overrides(void) {
     st_sim_free(s);
     json_decref(sc);
 
+    /* A refused override leaves the scene as it was (a fuzzer's find: a value that is not UTF-8 text was
+     * refused after forces.rotational had been created on the way to it). */
+    {
+        json_t *a = sq(BASE), *b = json_deep_copy(a);
+        memset(&e, 0, sizeof e);
+        CHECK(st_scene_set_arg(a, "forces.rotational.k_phi=6\x0e\xc2", &e) == ST_ERR_INVALID &&
+                  !strcmp(e.field, "forces.rotational.k_phi") && strstr(e.message, "UTF-8") && json_equal(a, b),
+              "a value that is neither JSON nor UTF-8 is refused naming the path, the scene unchanged (%s)", e.message);
+        memset(&e, 0, sizeof e);
+        CHECK(st_scene_set(a, "forces.rotational.k_phi", NULL, &e) == ST_ERR_INVALID && json_equal(a, b),
+              "st_scene_set without a value is refused, the scene unchanged (%s)", e.message);
+        memset(&e, 0, sizeof e);
+        CHECK(st_scene_set(a, "forces.rotational\xc2.k_phi", json_integer(1), &e) == ST_ERR_INVALID && json_equal(a, b),
+              "a path that is not UTF-8 is refused, the scene unchanged (%s)", e.message);
+        memset(&e, 0, sizeof e);
+        CHECK(st_scene_set(a, "forces.repulsion.k.x", json_integer(1), &e) == ST_ERR_INVALID && json_equal(a, b),
+              "a path crossing a number is refused, the scene unchanged (%s)", e.message);
+        json_decref(a);
+        json_decref(b);
+    }
     sc = sq(BASE);
     memset(&e, 0, sizeof e);
     CHECK(st_scene_set_arg(sc, "noequals", &e) == ST_ERR_INVALID && !strcmp(e.field, "set"), "'noequals' refused (field '%s')", e.field);
