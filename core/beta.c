@@ -41,6 +41,8 @@ void st_beta_series_free(st_beta_series *s) {
     s->nseeds = s->nt = 0;
 }
 
+#define ST_BETA_MAX_COUNT 1e9 /* (the messages say 1e9) */
+
 st_status st_analysis_series_from_json(json_t *doc, double t0, st_beta_series *out, st_error *err) {
     memset(out, 0, sizeof *out);
     json_t *t = json_object_get(doc, "t"), *series = json_object_get(doc, "series");
@@ -64,18 +66,20 @@ st_status st_analysis_series_from_json(json_t *doc, double t0, st_beta_series *o
     if (st_beta_series_alloc(out, (int)json_array_size(series), (int)nt, err)) return err ? err->code : ST_ERR_NOMEM;
     for (size_t k = 0; k < nt; k++) {
         json_t *v = json_array_get(t, first + k);
-        if (!json_is_number(v)) {
+        if (!json_is_number(v) || !isfinite(json_number_value(v))) {
             st_beta_series_free(out);
-            return st_error_set(err, ST_ERR_INVALID, "t", "t[%zu] is not a number", first + k);
+            return st_error_set(err, ST_ERR_INVALID, "t", "t[%zu] is not a finite number", first + k);
         }
         out->t[k] = json_number_value(v);
     }
     json_array_foreach(series, i, row) {
         for (size_t k = 0; k < nt; k++) {
             json_t *v = json_array_get(row, first + k);
-            if (!json_is_number(v)) {
+            const double c = json_number_value(v);
+            if (!json_is_number(v) || !(c >= 0 && c <= ST_BETA_MAX_COUNT)) { /* (a count: lround and sums stay exact) */
                 st_beta_series_free(out);
-                return st_error_set(err, ST_ERR_INVALID, "series", "series[%zu][%zu] is not a number", i, first + k);
+                return st_error_set(err, ST_ERR_INVALID, "series",
+                                    "series[%zu][%zu] is not a count of cells (a number in [0, 1e9])", i, first + k);
             }
             out->p[i * nt + k] = json_number_value(v);
         }
@@ -408,6 +412,12 @@ st_status st_beta_estimate(const st_beta_series *d, const st_beta_options *o, st
         if (!(d->t[k] > d->t[k - 1]))
             return st_error_set(err, ST_ERR_INVALID, "t", "times must increase (t[%d] = %g, t[%d] = %g)", k - 1,
                                 d->t[k - 1], k, d->t[k]);
+    if (!isfinite(d->t[0]) || !isfinite(d->t[d->nt - 1]))
+        return st_error_set(err, ST_ERR_INVALID, "t", "times must be finite numbers");
+    for (long q = 0; q < (long)d->nseeds * d->nt; q++)
+        if (!(d->p[q] >= 0 && d->p[q] <= ST_BETA_MAX_COUNT))
+            return st_error_set(err, ST_ERR_INVALID, "series", "series[%ld][%ld] is not a count of cells (a number in [0, 1e9])",
+                                q / d->nt, q % d->nt);
     if (!(o->level > 0 && o->level < 1)) return st_error_set(err, ST_ERR_INVALID, "level", "level must be in (0, 1)");
     if (o->bootstrap < 0) return st_error_set(err, ST_ERR_INVALID, "bootstrap", "bootstrap must be >= 0");
     int ns = d->nseeds, nt = d->nt, B = o->bootstrap;

@@ -51,8 +51,8 @@ st_status st_beta_series_alloc(st_beta_series *s, int nseeds, int nt, st_error *
 void st_beta_series_free(st_beta_series *s);
 /* Read {"t": [...], "series": [[...per seed...], ...]} (the per-set form of
  * `stratum sweep --out` and the simple form of `stratum beta`). Samples with
- * t < t0 are dropped (t0 = -INFINITY keeps all). Seeds of different lengths
- * are truncated to the shortest. */
+ * t < t0 are dropped (t0 = -INFINITY keeps all). A seed whose row is not as
+ * long as t is refused, naming it (not cut to the shortest). */
 st_status st_analysis_series_from_json(json_t *doc, double t0, st_beta_series *out, st_error *err);
 
 /* Net losses of one seed's series p[0..nt-1] (rounded to integers):
@@ -148,7 +148,8 @@ typedef struct st_beta_report {
 
 /* Estimate beta both ways with bootstrap over seeds. o may be NULL (the
  * defaults). Deterministic for the same data and options. ST_ERR_INVALID
- * for fewer than 4 samples, no seeds, a non-increasing grid or m(0) <= 0. */
+ * for fewer than 4 samples, no seeds, a grid that is not finite and
+ * increasing, a count outside [0, 1e9] or m(0) <= 0. */
 st_status st_beta_estimate(const st_beta_series *d, const st_beta_options *o, st_beta_report *r,
                            st_error *err);
 

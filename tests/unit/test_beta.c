@@ -192,6 +192,25 @@ static void test_bootstrap_reproducible(void) {
     CHECK(st_beta_estimate(&q, &o, &a, &e) == ST_ERR_INVALID, "fewer than 4 samples is rejected: %s", e.message);
     st_beta_series_free(&q);
     json_decref(doc);
+    /* Counts are counts (a fuzzer's find: 1e300 went through lround into a signed overflow). */
+    static const char *bad[] = {"[10, 9, 1e300, 7]", "[10, 9, -1, 7]"};
+    for (int k = 0; k < 2; k++) {
+        char txt[160];
+        snprintf(txt, sizeof txt, "{\"t\": [0, 1, 2, 3], \"series\": [[10, 9, 8, 7], %s]}", bad[k]);
+        doc = json_loads(txt, 0, NULL);
+        memset(&e, 0, sizeof e);
+        CHECK(doc && st_analysis_series_from_json(doc, -INFINITY, &q, &e) == ST_ERR_INVALID && !strcmp(e.field, "series") &&
+                  strstr(e.message, "series[1][2]"),
+              "a count of %s refused naming series[1][2] (%s)", k ? "-1" : "1e300", e.message);
+        json_decref(doc);
+    }
+    st_beta_series_alloc(&q, 1, 4, NULL);
+    for (int k = 0; k < 4; k++) q.t[k] = k, q.p[k] = 10 - k;
+    q.p[3] = NAN;
+    memset(&e, 0, sizeof e);
+    CHECK(st_beta_estimate(&q, &o, &a, &e) == ST_ERR_INVALID && !strcmp(e.field, "series"),
+          "st_beta_estimate refuses a NaN count (%s)", e.message);
+    st_beta_series_free(&q);
     st_beta_series_free(&s);
 }
 
