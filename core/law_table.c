@@ -44,6 +44,7 @@
  * double lose digits near d = 1; the nodes' values and the coefficients here
  * are long double, rounded once.) */
 #include <math.h>
+#include <pthread.h>
 #include <string.h>
 
 #include "internal.h"
@@ -158,12 +159,44 @@ static void branch_error(const st_law_table *t, int branch, int M, double *abs_,
     if (rel_) *rel_ = (double)rmax;
 }
 
+/* The parameters a table depends on are those of t (ready) already. */
+static int same_law(const st_law_table *t, const st_params *p, double rc2, int paper, int rep, int adh) {
+    return t->ready && t->alpha == p->alpha && t->gamma == p->gamma && t->paper == paper && t->rc2 == rc2 &&
+           t->k == p->k && t->lfloor == p->log_floor && t->rep == rep && t->adh == adh;
+}
+
+/* The fit costs ~7 ms (long double, 4096 points checked per try of q),
+ * which every new or restored simulation used to pay: a sweep's forks, a
+ * job created over HTTP. A process-wide cache of the last few tables, keyed
+ * by their parameters, under a lock (jobs are created in threads); the fit
+ * is a function of those parameters alone, so a cached table is the same
+ * bits as a fresh one. */
+#define LAW_CACHE 4
+static st_law_table law_cache[LAW_CACHE];
+static unsigned law_cache_next;
+static pthread_mutex_t law_cache_mu = PTHREAD_MUTEX_INITIALIZER;
+
+static void law_fit(st_law_table *t, const st_params *p, double rc2, int paper, int rep, int adh);
+
 void st_law_table_set(st_law_table *t, const st_params *p, double rc) {
     double rc2 = rc * rc;
     int paper = p->adhesion_form == ST_ADHESION_PAPER, rep = p->has_repulsion, adh = p->has_adhesion;
-    if (t->ready && t->alpha == p->alpha && t->gamma == p->gamma && t->paper == paper && t->rc2 == rc2 &&
-        t->k == p->k && t->lfloor == p->log_floor && t->rep == rep && t->adh == adh)
-        return;
+    if (same_law(t, p, rc2, paper, rep, adh)) return;
+    pthread_mutex_lock(&law_cache_mu);
+    for (int c = 0; c < LAW_CACHE; c++)
+        if (same_law(&law_cache[c], p, rc2, paper, rep, adh)) {
+            memcpy(t, &law_cache[c], sizeof *t);
+            pthread_mutex_unlock(&law_cache_mu);
+            return;
+        }
+    pthread_mutex_unlock(&law_cache_mu);
+    law_fit(t, p, rc2, paper, rep, adh); /* outside the lock: two threads may fit the same table, alike */
+    pthread_mutex_lock(&law_cache_mu);
+    memcpy(&law_cache[law_cache_next++ % LAW_CACHE], t, sizeof *t);
+    pthread_mutex_unlock(&law_cache_mu);
+}
+
+static void law_fit(st_law_table *t, const st_params *p, double rc2, int paper, int rep, int adh) {
     memset(t, 0, sizeof *t);
     t->alpha = p->alpha;
     t->gamma = p->gamma;

@@ -591,6 +591,33 @@ static void check_min_image(void) {
  * digits near d = 1), for the shapes a scene may take; a law the table
  * cannot fit keeps the formulas; either way the kernel agrees with the
  * brute-force reference. */
+/* The process-wide cache of fitted tables (law_table.c): a table taken from it
+ * is the bits of a fresh fit (one made after the entry was evicted by four
+ * other laws), and a sim's table follows its parameters. */
+static void check_law_cache(void) {
+    st_params p;
+    memset(&p, 0, sizeof p);
+    p.has_repulsion = p.has_adhesion = 1;
+    p.k = 15, p.alpha = 0.02, p.gamma = 7, p.log_floor = 1e-9, p.adhesion_form = ST_ADHESION_REFERENCE;
+    static st_law_table a, b, c, o;
+    memset(&a, 0, sizeof a), memset(&b, 0, sizeof b), memset(&c, 0, sizeof c);
+    st_law_table_set(&a, &p, 2.0); /* fitted (or cached by an earlier sim of these parameters) */
+    st_law_table_set(&b, &p, 2.0); /* cached */
+    for (int q = 0; q < 5; q++) { /* five other laws evict it */
+        st_params r = p;
+        r.gamma = 3 + q;
+        memset(&o, 0, sizeof o);
+        st_law_table_set(&o, &r, 2.0);
+    }
+    st_law_table_set(&c, &p, 2.0); /* fitted afresh */
+    CHECK(a.deg == ST_LAW_DEG && !memcmp(&a, &b, sizeof a) && !memcmp(&a, &c, sizeof a),
+          "law table cache: the cached table is the bits of a fresh fit (%d + %d pieces)", a.nr, a.na);
+    st_params r = p;
+    r.alpha = 0.03;
+    st_law_table_set(&c, &r, 2.0);
+    CHECK(c.alpha == 0.03 && memcmp(&a.co, &c.co, sizeof a.co), "law table cache: another alpha, another table");
+}
+
 static void check_law_table(void) {
     const double gammas[] = {0.5, 2.0, 7.0, 15.0};
     const char *forms[] = {"reference", "paper"};
@@ -973,6 +1000,7 @@ static void check_excess_paths(st_sim *s, const char *what) {
 
 int main(void) {
     check_exp_log();
+    check_law_cache();
     check_law_table();
     check_min_image();
     check_list_margin();
