@@ -2,7 +2,8 @@
 # Install the Debian packages Stratum needs, if any is missing.
 #   scripts/deps.sh build   -- compiler and libraries (make)
 #   scripts/deps.sh run     -- build + curl, node and npm (make run: the demo job, the dashboard's assets)
-#   scripts/deps.sh test    -- build + what the tests drive (make test)
+#   scripts/deps.sh test    -- build + what the tests drive (make test; clang and its
+#                              sanitizer and libFuzzer runtimes for tests/fuzz/)
 #   scripts/deps.sh bench   -- build + python3, wrk and gnuplot (make bench)
 # As root it runs apt-get itself; otherwise it prints the exact line to run.
 set -eu
@@ -10,7 +11,7 @@ want="gcc make pkg-config libgsl-dev libjansson-dev libmicrohttpd-dev"
 case ${1:-build} in
   build) ;;
   run) want="$want curl nodejs npm" ;;
-  test) want="$want python3 curl nodejs npm chromium wrk libopenmpi-dev openmpi-bin" ;;
+  test) want="$want python3 curl nodejs npm chromium wrk libopenmpi-dev openmpi-bin clang libclang-rt-dev" ;;
   bench) want="$want python3 wrk gnuplot-nox" ;;
   *) echo "usage: scripts/deps.sh [build|run|test|bench]" >&2; exit 2 ;;
 esac

@@ -1,0 +1,87 @@
+/* fuzz.h -- what the libFuzzer targets of tests/fuzz/ share (tests/fuzz/run.sh
+ * builds them with clang, AddressSanitizer and UBSan; scripts/fuzz.sh runs
+ * campaigns). Each target feeds its input to the core as JSON and checks the
+ * core's promises, aborting where one is broken:
+ *   - a refusal names what is wrong (a code and a message);
+ *   - a refused change changes nothing;
+ *   - a simulation that exists steps without a non-finite position, and its
+ *     snapshot restores to a simulation whose snapshot is the same document.
+ * Inputs that would build a large tissue are skipped after the build (the
+ * cost of a step grows with the cells; the fuzzer is after the parsers). */
+#ifndef ST_FUZZ_H
+#define ST_FUZZ_H
+#include <jansson.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "stratum/sim.h"
+
+#define FUZZ_MAX_CELLS 600 /* a tissue beyond this is built, then freed unstepped */
+#define FUZZ_STEPS 3
+
+#define FUZZ_CHECK(cond, ...)                                                                      \
+    do {                                                                                           \
+        if (!(cond)) {                                                                             \
+            fprintf(stderr, "fuzz: %s:%d: broken promise: %s: ", __FILE__, __LINE__, #cond);       \
+            fprintf(stderr, __VA_ARGS__);                                                          \
+            fputc('\n', stderr);                                                                   \
+            abort();                                                                               \
+        }                                                                                          \
+    } while (0)
+
+/* The input as a JSON value (NULL when it is not JSON). */
+static inline json_t *fuzz_json(const uint8_t *data, size_t size) {
+    json_error_t je;
+    return json_loadb((const char *)data, size, JSON_DECODE_ANY | JSON_REJECT_DUPLICATES, &je);
+}
+
+/* A refusal names what is wrong. */
+static inline void fuzz_refused(const st_error *e) {
+    FUZZ_CHECK(e->code != ST_OK && e->message[0], "code %d, message '%s'", (int)e->code, e->message);
+}
+
+/* Every cell's position finite. */
+static inline void fuzz_finite(const st_sim *s) {
+    json_t *d = st_sim_cells_json(s);
+    json_t *cells = json_object_get(d, "cells"), *c;
+    size_t i;
+    json_array_foreach(cells, i, c) {
+        const char *k[3] = {"x", "y", "z"};
+        for (int q = 0; q < 3; q++) {
+            json_t *v = json_object_get(c, k[q]);
+            FUZZ_CHECK(json_is_number(v) && isfinite(json_number_value(v)), "cell %zu's %s is not a finite number", i,
+                       k[q]);
+        }
+    }
+    json_decref(d);
+}
+
+/* Its snapshot restores to a simulation with the same snapshot. */
+static inline void fuzz_roundtrip(const st_sim *s) {
+    json_t *a = st_sim_snapshot(s);
+    FUZZ_CHECK(a != NULL, "no snapshot");
+    st_error e = {0};
+    st_sim *t = st_sim_from_snapshot(a, NULL, &e);
+    FUZZ_CHECK(t != NULL, "its own snapshot is refused: %s [%s]", e.message, e.field);
+    json_t *b = st_sim_snapshot(t);
+    FUZZ_CHECK(b && json_equal(a, b), "the restored snapshot differs");
+    json_decref(b);
+    json_decref(a);
+    st_sim_free(t);
+}
+
+/* A few steps (an unstable step is an answer, not a failure), then the
+ * checks. */
+static inline void fuzz_exercise(st_sim *s) {
+    if (st_sim_ncells(s) > FUZZ_MAX_CELLS) return;
+    st_error e = {0};
+    long done = 0;
+    if (st_sim_step(s, FUZZ_STEPS, &done, &e) != ST_OK) fuzz_refused(&e);
+    fuzz_finite(s);
+    json_decref(st_sim_stats_json(s, -INFINITY));
+    fuzz_roundtrip(s);
+}
+#endif
