@@ -17,7 +17,7 @@ SRV_OBJ    := $(SRV_SRC:%.c=$(B)/%.o)
 UNIT_SRC   := $(sort $(wildcard tests/unit/*.c))
 UNIT_BIN   := $(UNIT_SRC:tests/unit/%.c=$(B)/tests/%)
 
-.PHONY: all deps help test test-unit test-api test-web run bench check clean
+.PHONY: all deps help test test-unit test-api test-web run bench check clean fuzz
 all: deps $(B)/stratum $(if $(SRV_SRC),$(B)/stratumd) $(B)/bench/cache_probe
 
 deps:
@@ -54,6 +54,10 @@ run:
 	@$(MAKE) --no-print-directory all
 	@scripts/run.sh
 
+fuzz:
+	@scripts/deps.sh test
+	@scripts/fuzz.sh run $(or $(FUZZ_SECONDS),60)
+
 bench:
 	@scripts/deps.sh bench
 	@$(MAKE) --no-print-directory all
@@ -71,7 +75,8 @@ help:
 	@echo "make          build build/stratum, build/stratumd, build/bench/cache_probe"
 	@echo "              and build/stratum-mpi (where mpicc exists); installs the build packages"
 	@echo "make run      build, then start the daemon on 127.0.0.1:8750 with a demo job (scripts/run.sh)"
-	@echo "make test     build, then run every suite: unit, API, CLI, MPI, dashboard (scripts/test.sh)"
+	@echo "make test     build, then run every suite: unit, API, CLI, MPI, dashboard, fuzz corpora (scripts/test.sh)"
+	@echo "make fuzz     a libFuzzer campaign of FUZZ_SECONDS (60) per target, ASan + UBSan (scripts/fuzz.sh)"
 	@echo "make bench    build, then the benchmarks under bench/ that take no arguments (scripts/bench.sh)"
 	@echo "make check    the core's exported symbols all carry the st_ prefix"
 	@echo "make clean    remove build/ (not web/vendor or node_modules)"
