@@ -851,8 +851,10 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     nl->len = len;
     nl->garbage = 0;
     if (kernel_scratch(nl, n)) return -1;
-    memcpy(nl->ref, pos, 3 * sizeof(double) * (size_t)n);
-    memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
+    if (n > 0) {
+        memcpy(nl->ref, pos, 3 * sizeof(double) * (size_t)n);
+        memcpy(nl->ref_id, s->id, sizeof(long long) * (size_t)n);
+    }
     for (int i = 0; i < n; i++) nl->rstep[i] = (int)s->steps;
     nl->rc = s->rc;
     nl->skin = skin;
@@ -874,7 +876,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     }
     if (!nl->xh && st_grow((void **)&nl->xh, sizeof(int), ST_NL_PB_EXTRA)) return 0;
     for (int i = 0; i < n; i++) nl->hslot[i] = nl->shandle[i] = i;
-    memcpy(nl->bref, pos, 3 * sizeof(double) * (size_t)n);
+    if (n > 0) memcpy(nl->bref, pos, 3 * sizeof(double) * (size_t)n);
     nl->nhb = n;
     nl->nh = n;
     nl->nxh = 0;
@@ -1405,7 +1407,7 @@ int st_nlist_update(st_sim *s, const double *pos) {
         }
 #undef MIN_IMAGE
     /* 4. In: by row, merged. */
-    qsort(nl->xbuf, (size_t)nx, 2 * sizeof(int), cmp_pair);
+    if (nx > 0) qsort(nl->xbuf, (size_t)nx, 2 * sizeof(int), cmp_pair); /* (xbuf is NULL until the first pair) */
     int *vb = nl->map; /* free here (cap ints): the entries of one row */
     for (long e = 0; e < nx;) {
         int r = nl->xbuf[2 * e], m = 0;

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # libFuzzer targets of the core's inputs (tests/fuzz/: scenes, snapshots,
 # overrides on a live simulation, --set assignments), built with clang, AddressSanitizer and
-# UBSan into build/fuzz/ (the core built again there, at -O1).
+# UBSan into build/fuzz/ (the core built again there, at -O1), and the daemon
+# built the same way for tests/fuzz/api_fuzz.py.
 #   scripts/fuzz.sh build                 -- build the targets
 #   scripts/fuzz.sh run [SECONDS] [T...]  -- a campaign of SECONDS (60) per target
 #                                            (scene, snapshot, set, setarg, beta; all by default)
@@ -16,7 +17,7 @@ san="-fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=
 build() {
   command -v clang >/dev/null || { echo "scripts/fuzz.sh: clang is missing (scripts/deps.sh test installs it)" >&2; exit 1; }
   make -s --no-print-directory B=build/fuzz CC=clang OPT="-O1 -g $san -fsanitize=fuzzer-no-link" \
-    CFLAGS="-O1 -g $san -fsanitize=fuzzer-no-link -std=c11 -D_GNU_SOURCE -w -pthread" build/fuzz/libstratum.a
+    CFLAGS="-O1 -g $san -fsanitize=fuzzer-no-link -std=c11 -D_GNU_SOURCE -w -pthread" build/fuzz/libstratum.a build/fuzz/stratumd
   for t in $targets; do
     if [ ! -x build/fuzz/fuzz_$t ] || [ tests/fuzz/fuzz_$t.c -nt build/fuzz/fuzz_$t ] || [ tests/fuzz/fuzz.h -nt build/fuzz/fuzz_$t ] ||
        [ build/fuzz/libstratum.a -nt build/fuzz/fuzz_$t ]; then

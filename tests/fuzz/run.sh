@@ -3,7 +3,8 @@
 # replays its committed corpus (tests/fuzz/corpus/T: the seeds and every input
 # a campaign found breaking a promise, once fixed), then fuzzes on for a fixed
 # number of runs from a fixed seed (the same mutations every time), under
-# AddressSanitizer and UBSan. TAP-style lines.
+# AddressSanitizer and UBSan; then the daemon built the same way takes 2 000
+# random requests (api_fuzz.py, seed 2). TAP-style lines.
 set -u
 cd "$(dirname "$0")/../.."
 if ! scripts/fuzz.sh build >/tmp/stratum-fuzz-build.$$ 2>&1; then
@@ -36,4 +37,6 @@ for t in scene snapshot set setarg beta; do
     rc=1
   fi
 done
+# The daemon under the same sanitizers, driven by random requests (api_fuzz.py).
+python3 tests/fuzz/api_fuzz.py --requests "${API_FUZZ_REQUESTS:-2000}" --seed 2 || rc=1
 exit $rc
