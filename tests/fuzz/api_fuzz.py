@@ -18,6 +18,7 @@ import json
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -240,4 +241,6 @@ if "ERROR: AddressSanitizer" in log or "runtime error:" in log:
     nok("the sanitizers reported:\n" + log[max(0, i - 200):i + 3000])
 else:
     print("ok - api fuzz: nothing from AddressSanitizer or UBSan on the daemon's stderr")
+err.close()
+shutil.rmtree(state, ignore_errors=True)
 sys.exit(1 if failures else 0)
