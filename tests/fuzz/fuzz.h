@@ -84,4 +84,15 @@ static inline void fuzz_exercise(st_sim *s) {
     json_decref(st_sim_stats_json(s, -INFINITY));
     fuzz_roundtrip(s);
 }
+
+/* A scene built (or refused, naming why), exercised and freed. */
+static inline void fuzz_build(json_t *scene) {
+    st_error e = {0};
+    st_sim *s = st_sim_new(scene, -1, &e);
+    if (!s) fuzz_refused(&e);
+    else {
+        fuzz_exercise(s);
+        st_sim_free(s);
+    }
+}
 #endif

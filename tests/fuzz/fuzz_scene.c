@@ -9,12 +9,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     json_t *scene = st_scene_resolve(doc, &e);
     if (!scene) fuzz_refused(&e);
     else {
-        st_sim *s = st_sim_new(scene, -1, &e);
-        if (!s) fuzz_refused(&e);
-        else {
-            fuzz_exercise(s);
-            st_sim_free(s);
-        }
+        fuzz_build(scene);
         json_decref(scene);
     }
     json_decref(doc);

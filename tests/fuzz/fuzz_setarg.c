@@ -26,13 +26,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         }
         json_decref(before);
     }
-    st_error e = {0};
-    st_sim *s = st_sim_new(scene, -1, &e);
-    if (!s) fuzz_refused(&e);
-    else {
-        fuzz_exercise(s);
-        st_sim_free(s);
-    }
+    fuzz_build(scene);
     json_decref(scene);
     free(text);
     return 0;
