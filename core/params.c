@@ -416,7 +416,10 @@ st_status st_phases_build(json_t *scene, st_phase **out, int *nout, st_error *er
 
 /* ----- set overrides ------------------------------------------------------- */
 
-static st_status override_in(json_t *scene, const char *path, json_t *value, st_error *err) {
+static st_status scene_set(json_t *scene, const char *path, json_t *value, st_error *err, int apply);
+
+/* The override's checks (apply 0: nothing changes) or its change (apply 1). */
+static st_status override_in(json_t *scene, const char *path, json_t *value, st_error *err, int apply) {
     if (path && *path) { /* a path the table does not know is named whole, not by its first unknown segment */
         char top[64];
         size_t k = strcspn(path, ".");
@@ -443,31 +446,27 @@ static st_status override_in(json_t *scene, const char *path, json_t *value, st_
             void *tmp;
             json_object_foreach_safe(set, tmp, k, v) {
                 const size_t kl = strlen(k);
-                if (!strcmp(k, path) || (kl > pl && !strncmp(k, path, pl) && k[pl] == '.'))
-                    json_object_del(set, k);
-                else if (pl > kl && !strncmp(path, k, kl) && path[kl] == '.' && json_is_object(v) &&
-                         st_scene_set(v, path + kl + 1, value, err))
+                if (!strcmp(k, path) || (kl > pl && !strncmp(k, path, pl) && k[pl] == '.')) {
+                    if (apply) json_object_del(set, k);
+                } else if (pl > kl && !strncmp(path, k, kl) && path[kl] == '.' && json_is_object(v) &&
+                           scene_set(v, path + kl + 1, value, err, apply))
                     return err ? err->code : ST_ERR_INVALID;
             }
         }
     }
-    return st_scene_set(scene, path, value, err);
+    return scene_set(scene, path, value, err, apply);
 }
 
-/* All or nothing: the override is made on a copy, which then replaces the
- * scene's contents (the object stays the caller's). */
+/* All or nothing, in place: every check first (nothing changes), then the
+ * change, which can then fail only for want of memory. Untouched parts of the
+ * scene stay the same objects (a caller's pointers into them stay good). */
 st_status st_scene_override(json_t *scene, const char *path, json_t *value, st_error *err) {
     if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be an object");
-    json_t *copy = json_deep_copy(scene);
-    if (!copy) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
-    st_status rc = override_in(copy, path, value, err);
-    if (rc == ST_OK && (json_object_clear(scene) || json_object_update(scene, copy)))
-        rc = st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
-    json_decref(copy);
-    return rc;
+    st_status rc = override_in(scene, path, value, err, 0);
+    return rc ? rc : override_in(scene, path, value, err, 1);
 }
 
-st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error *err) {
+static st_status scene_set(json_t *scene, const char *path, json_t *value, st_error *err, int apply) {
     if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be an object");
     if (!path || !*path) return st_error_set(err, ST_ERR_INVALID, "set", "an override needs a field path");
     char buf[256];
@@ -477,8 +476,8 @@ st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error 
     json_decref(utf8);
     if (!value) return st_error_set(err, ST_ERR_INVALID, path, "'%s' has no value", path);
     /* Two passes over the path: the first only checks it (so that a refusal leaves the scene as it
-     * was), the second creates the missing objects on the way and sets the value. */
-    for (int pass = 0; pass < 2; pass++) {
+     * was), the second (apply) creates the missing objects on the way and sets the value. */
+    for (int pass = 0; pass < 1 + (apply != 0); pass++) {
         strcpy(buf, path);
         json_t *obj = scene;
         char *tok = buf;
@@ -501,6 +500,10 @@ st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error 
             return st_error_set(err, ST_ERR_NOMEM, path, "out of memory setting '%s'", path);
     }
     return ST_OK;
+}
+
+st_status st_scene_set(json_t *scene, const char *path, json_t *value, st_error *err) {
+    return scene_set(scene, path, value, err, 1);
 }
 
 st_status st_scene_set_arg(json_t *scene, const char *a, st_error *err) {

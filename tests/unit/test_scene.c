@@ -374,6 +374,21 @@ static void test_overrides(void) {
         memset(&e, 0, sizeof e);
         CHECK(st_scene_set(a, "forces.repulsion.k.x", json_integer(1), &e) == ST_ERR_INVALID && json_equal(a, b),
               "a path crossing a number is refused, the scene unchanged (%s)", e.message);
+        /* ... in place: a pointer into a part it did not touch stays good (a review's find: a version that
+         * replaced the scene's contents by a changed copy left it dangling). */
+        /* A refusal after the phases' part would have changed them: nothing changes either. */
+        json_t *ph = json_loads("{\"forces\": 5, \"phases\": [{\"hours\": 1, \"set\": {\"forces.repulsion.k\": 3}}]}", 0, NULL);
+        json_t *ph0 = json_deep_copy(ph);
+        memset(&e, 0, sizeof e);
+        CHECK(ph && st_scene_set_arg(ph, "forces.repulsion.k=4", &e) == ST_ERR_INVALID && json_equal(ph, ph0),
+              "an override refused at the scene leaves the phases' settings as they were (%s)", e.message);
+        json_decref(ph);
+        json_decref(ph0);
+        json_t *rep = json_object_get(json_object_get(a, "forces"), "repulsion");
+        memset(&e, 0, sizeof e);
+        CHECK(rep && st_scene_set_arg(a, "forces.adhesion.alpha=0.05", &e) == ST_OK &&
+                  json_object_get(json_object_get(a, "forces"), "repulsion") == rep,
+              "an override leaves the objects it does not change in place (%s)", e.message);
         json_decref(a);
         json_decref(b);
     }
