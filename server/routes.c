@@ -88,7 +88,7 @@ const sd_route sd_routes[] = {
     {"GET", "/scenes/{name}", sd_h_scene, 0, NULL, NULL, 200, "unknown_scene unauthorized",
      "One preset's full scene JSON.", "The scene object."},
     {"POST", "/jobs", sd_h_jobs_create, SD_R_BODY, F_JOB_CREATE, NULL, 201,
-     "bad_json bad_field invalid_scene too_large too_many_jobs shutting_down unauthorized",
+     "bad_json bad_field invalid_scene wrong_state too_large too_many_jobs shutting_down unauthorized",
      "Create a job from a preset, a scene object or a snapshot (fork), with overrides and a seed.",
      "The job, as GET /jobs/{id}."},
     {"GET", "/jobs", sd_h_jobs_list, 0, NULL, NULL, 200, "unauthorized",

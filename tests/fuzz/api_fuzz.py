@@ -5,8 +5,8 @@
 extremes, unknown fields, broken JSON), path ids that exist and that do not,
 and some requests that no route takes. A fixed seed gives the same requests.
 
-Checked for every reply: the daemon is alive; the status is one the API
-documents (never a 500); a JSON route answers JSON, and an error reply is
+Checked for every reply: the daemon is alive; the status is one GET
+/openapi.json documents for that route (never a 500); a JSON route answers JSON, and an error reply is
 {"error": {"code", "message"}}. At the end: /health answers, and SIGTERM ends
 the daemon with status 0 and nothing from the sanitizers on its stderr.
 
@@ -172,6 +172,7 @@ def one():
             raw = b'{"scene": '
         elif r < 0.1:
             raw = rnd.choice([b"[]", b"null", b"1", b'"x"', b"\xc2\xff", b"{" * 5000])
+    own = method
     if rnd.random() < 0.05:
         method = rnd.choice(["PUT", "PATCH", "DELETE", "GET", "POST", "OPTIONS"])
     url = fill(path)
@@ -187,8 +188,12 @@ def one():
     if status is None:
         nok(f"no reply to {method} {url} ({data[:100]!r})")
         return
-    if status not in DOCUMENTED:
-        nok(f"{method} {url}: status {status} is not one the API documents ({data[:200]!r})")
+    # The route's own documented statuses (GET /openapi.json), and 503 (the connection limit) anywhere;
+    # with another method, any status the API has.
+    mine = {int(k) for k in op.get("responses", {}) if k.isdigit()} | {503}
+    if status not in (mine if method == own else DOCUMENTED):
+        nok(f"{method} {url}: status {status} is not one GET /openapi.json documents for it "
+            f"({sorted(mine) if method == own else 'any route'}; {data[:200]!r})")
     if status in (204,) or method == "OPTIONS":
         return
     if "json" in ctype:

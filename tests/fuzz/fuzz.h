@@ -6,8 +6,9 @@
  *   - a refused change changes nothing;
  *   - a simulation that exists steps without a non-finite position, and its
  *     snapshot restores to a simulation whose snapshot is the same document.
- * Inputs that would build a large tissue are skipped after the build (the
- * cost of a step grows with the cells; the fuzzer is after the parsers). */
+ * Scenes with a large base or many initial cells are not built, and a
+ * tissue over FUZZ_MAX_CELLS is built but not stepped (the cost grows with
+ * the cells and the base; the fuzzer is after the parsers). */
 #ifndef ST_FUZZ_H
 #define ST_FUZZ_H
 #include <jansson.h>
@@ -85,8 +86,27 @@ static inline void fuzz_exercise(st_sim *s) {
     fuzz_roundtrip(s);
 }
 
-/* A scene built (or refused, naming why), exercised and freed. */
+/* A number member of an object, or dflt. */
+static inline double fuzz_num(const json_t *o, const char *k, double dflt) {
+    json_t *v = json_object_get(o, k);
+    return json_is_number(v) ? json_number_value(v) : dflt;
+}
+
+/* Small enough to build: a base of at most 2 500 CD^2 and at most 2 000
+ * initial cells (a valid scene may ask for 5e7 cells on a 10^4 x 10^4 base:
+ * out of the fuzzer's memory and time, not a defect). */
+static inline int fuzz_small_enough(const json_t *scene) {
+    const json_t *dom = json_object_get(scene, "domain"), *cells = json_object_get(scene, "cells");
+    const json_t *grid = json_object_get(cells, "grid"), *list = json_object_get(cells, "list");
+    const double area = fuzz_num(dom, "width", 10) * fuzz_num(dom, "depth", 10);
+    const double n = fuzz_num(grid, "nx", 1) * fuzz_num(grid, "ny", 1) * fuzz_num(grid, "nz", 1);
+    return !(area > 2500) && !(n > 2000) && json_array_size(list) <= 2000;
+}
+
+/* A scene built (or refused, naming why), exercised and freed; skipped when
+ * too large (fuzz_small_enough). */
 static inline void fuzz_build(json_t *scene) {
+    if (!fuzz_small_enough(scene)) return;
     st_error e = {0};
     st_sim *s = st_sim_new(scene, -1, &e);
     if (!s) fuzz_refused(&e);

@@ -18,9 +18,17 @@ echo "ok - fuzz: the targets build with clang and the sanitizers"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 rc=0
+# LeakSanitizer cannot run under ptrace (strace, gdb, some sandboxes): then the targets run without it.
+leaks=
+if ! (cd "$tmp" && "$OLDPWD/build/fuzz/fuzz_beta" -runs=1 "$OLDPWD/tests/fuzz/corpus/beta" >"$tmp/lsan" 2>&1) &&
+   grep -q "LeakSanitizer has encountered a fatal error" "$tmp/lsan"; then
+  leaks=-detect_leaks=0
+  export ASAN_OPTIONS="detect_leaks=0${ASAN_OPTIONS:+:$ASAN_OPTIONS}"
+  echo "# LeakSanitizer cannot run here: the targets run without its leak checks"
+fi
 for t in scene snapshot set setarg beta; do
   n=$(ls tests/fuzz/corpus/$t | wc -l)
-  if (cd "$tmp" && "$OLDPWD/build/fuzz/fuzz_$t" -runs=0 -timeout=60 -rss_limit_mb=4096 "$OLDPWD/tests/fuzz/corpus/$t" >"$tmp/$t.replay" 2>&1); then
+  if (cd "$tmp" && "$OLDPWD/build/fuzz/fuzz_$t" $leaks -runs=0 -timeout=60 -rss_limit_mb=4096 "$OLDPWD/tests/fuzz/corpus/$t" >"$tmp/$t.replay" 2>&1); then
     echo "ok - fuzz: $t: the $n inputs of its corpus keep every promise"
   else
     tail -n 30 "$tmp/$t.replay"
@@ -28,7 +36,7 @@ for t in scene snapshot set setarg beta; do
     rc=1
   fi
   mkdir -p "$tmp/c-$t"
-  if (cd "$tmp" && "$OLDPWD/build/fuzz/fuzz_$t" -seed=1 -runs=${FUZZ_RUNS:-3000} -timeout=60 -rss_limit_mb=4096 -max_len=32768 \
+  if (cd "$tmp" && "$OLDPWD/build/fuzz/fuzz_$t" $leaks -seed=1 -runs=${FUZZ_RUNS:-3000} -timeout=60 -rss_limit_mb=4096 -max_len=32768 \
         "c-$t" "$OLDPWD/tests/fuzz/corpus/$t" >"$tmp/$t.run" 2>&1); then
     echo "ok - fuzz: $t: ${FUZZ_RUNS:-3000} runs from seed 1 keep every promise"
   else

@@ -603,9 +603,10 @@ static void check_law_cache(void) {
     memset(&a, 0, sizeof a), memset(&b, 0, sizeof b), memset(&c, 0, sizeof c);
     st_law_table_set(&a, &p, 2.0); /* fitted (or cached by an earlier sim of these parameters) */
     st_law_table_set(&b, &p, 2.0); /* cached */
-    for (int q = 0; q < 5; q++) { /* five other laws evict it */
+    static const double others[] = {3, 4, 5, 6, 8};
+    for (int q = 0; q < 5; q++) { /* five other laws evict it (the cache holds four) */
         st_params r = p;
-        r.gamma = 3 + q;
+        r.gamma = others[q];
         memset(&o, 0, sizeof o);
         st_law_table_set(&o, &r, 2.0);
     }
