@@ -35,7 +35,7 @@ case ${1:-} in
     for t in ${*:-$targets}; do
       mkdir -p build/fuzz/corpus/$t
       echo "== fuzz_$t, $secs s" >&2
-      (cd build/fuzz && ./fuzz_$t -max_total_time="$secs" -timeout=20 -rss_limit_mb=4096 -max_len=32768 \
+      (cd build/fuzz && ./fuzz_$t -max_total_time="$secs" -timeout=60 -rss_limit_mb=4096 -max_len=32768 \
         -print_final_stats=1 corpus/$t ../../tests/fuzz/corpus/$t)
     done ;;
   *) echo "usage: scripts/fuzz.sh build | run [SECONDS] [scene|snapshot|set|setarg|beta ...]" >&2; exit 2 ;;

@@ -20,7 +20,8 @@
 
 #include "stratum/sim.h"
 
-#define FUZZ_MAX_CELLS 600 /* a tissue beyond this is built, then freed unstepped */
+#define FUZZ_MAX_CELLS 600         /* a tissue beyond this is built, then freed unstepped */
+#define FUZZ_MAX_CELLS_ADAPTIVE 60 /* the same for the integrators that sub-step */
 #define FUZZ_STEPS 3
 
 #define FUZZ_CHECK(cond, ...)                                                                      \
@@ -78,6 +79,17 @@ static inline void fuzz_roundtrip(const st_sim *s) {
  * checks. */
 static inline void fuzz_exercise(st_sim *s) {
     if (st_sim_ncells(s) > FUZZ_MAX_CELLS) return;
+    /* An adaptive or implicit method may sub-step a stiff tissue thousands of times per event step (0.4 s
+     * for 3 steps of 189 stiff cells under bs23, a minute under the sanitizers): those step only small
+     * tissues. */
+    json_t *sc = st_sim_scene_json(s);
+    const char *method = json_string_value(json_object_get(json_object_get(sc, "integrator"), "method"));
+    const int slow = method && strcmp(method, "euler") != 0;
+    json_decref(sc);
+    if (slow && st_sim_ncells(s) > FUZZ_MAX_CELLS_ADAPTIVE) {
+        fuzz_roundtrip(s);
+        return;
+    }
     st_error e = {0};
     long done = 0;
     if (st_sim_step(s, FUZZ_STEPS, &done, &e) != ST_OK) fuzz_refused(&e);
