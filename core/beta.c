@@ -88,10 +88,14 @@ st_status st_analysis_series_from_json(json_t *doc, double t0, st_beta_series *o
 }
 
 long st_beta_events(const double *p, int nt, long *losses, long *survivors) {
-    /* A stack of loss sample indices: a regain pops the latest loss. */
-    long initial = nt > 0 ? lround(p[0]) : 0, surplus = 0, top = 0, total = 0;
-    long *stack = NULL;
-    size_t cap = 0;
+    /* A stack of losses, as runs (sample index, cells lost there; at most one run a sample, so its
+     * memory is O(nt) whatever the counts): a regain takes back the latest losses first. */
+    long initial = nt > 0 ? lround(p[0]) : 0, surplus = 0, total = 0;
+    int top = 0;
+    struct run {
+        int k;
+        long n;
+    } *stack = nt > 0 ? malloc(sizeof *stack * (size_t)nt) : NULL;
     for (int k = 0; k < nt; k++) losses[k] = 0;
     for (int k = 1; k < nt; k++) {
         long d = lround(p[k]) - lround(p[k - 1]);
@@ -99,23 +103,16 @@ long st_beta_events(const double *p, int nt, long *losses, long *survivors) {
             long n = -d, use = n < surplus ? n : surplus;
             surplus -= use;
             n -= use;
-            if ((size_t)(top + n) > cap) {
-                size_t nc = cap ? cap : 64;
-                while (nc < (size_t)(top + n)) nc *= 2;
-                long *ns = realloc(stack, nc * sizeof *ns);
-                if (!ns) { /* Out of memory: count without the stack (no cancellation). */
-                    losses[k] += n;
-                    continue;
-                }
-                stack = ns;
-                cap = nc;
-            }
-            for (long j = 0; j < n; j++) stack[top++] = k;
             losses[k] += n;
+            if (n > 0 && stack) stack[top++] = (struct run){k, n}; /* (out of memory: no cancellation) */
         } else if (d > 0) {
             while (d > 0 && top > 0) {
-                losses[stack[--top]]--;
-                d--;
+                struct run *r = &stack[top - 1];
+                long take = d < r->n ? d : r->n;
+                losses[r->k] -= take;
+                r->n -= take;
+                d -= take;
+                if (r->n == 0) top--;
             }
             surplus += d;
         }

@@ -47,6 +47,11 @@ static void test_events(void) {
     n = st_beta_events(b, 7, loss, &surv);
     CHECK(n == 1 && loss[1] == 0 && loss[3] == 0 && loss[6] == 1 && surv == 9,
           "regains cancel back to the first losses; one net loss at the end (n=%ld, survivors=%ld)", n, surv);
+    /* A billion cells lost at once (a fuzzer's find: the stack held one entry per cell, 8 GB): runs. */
+    double g[] = {1e9, 6, 7, 6};
+    n = st_beta_events(g, 4, loss, &surv);
+    CHECK(n == 999999994 && loss[1] == 999999993 && loss[3] == 1 && surv == 6,
+          "a regain cancels one of a billion losses at once (n=%ld, loss[1]=%ld, survivors=%ld)", n, loss[1], surv);
     /* A gain above the start is a surplus the next loss consumes. */
     double c[] = {5, 6, 5, 4};
     n = st_beta_events(c, 4, loss, &surv);
