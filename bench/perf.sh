@@ -58,4 +58,9 @@ if fl:
           f"{statistics.median(f['base100_cell_steps_per_s'] for f in fl)/1e6:.2f} M cell-steps/s "
           f"(flat within 20%: {'yes' if rat <= 1.2 else 'no'}); best round over best round "
           f"{statistics.median(f.get('ratio_of_best_rounds', float('nan')) for f in fl):.3f}x")
+cr = [r["creation"] for r in runs if "creation" in r]
+if cr:
+    print(f"creation of a simulation (paper-base): {statistics.median(c['first_ms'] for c in cr):.2f} ms with a pair "
+          f"law not fitted before, {statistics.median(c['cached_law_ms'] for c in cr):.3f} ms with one fitted before "
+          f"(medians of the runs)")
 PY

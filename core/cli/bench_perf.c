@@ -42,7 +42,10 @@
  * process, taking turns in 12 rounds of ~0.5 s (2 short ones with --quick),
  * so that both see the same speed of a shared machine; "flatness" in the
  * JSON: both rates, the ratio of the totals and the rounds' median and
- * extremes. */
+ * extremes.
+ * Creation ("creation"): st_sim_new of paper-base with a pair law this
+ * process has not fitted (the table's long-double fit), then the median of
+ * 21 more with that law (the table from the process's cache). */
 #include <malloc.h>
 #include <math.h>
 #include <stdio.h>
@@ -148,6 +151,39 @@ static st_sim *base_sim(json_t *snap, int k, double hours, int threads) {
         return NULL;
     }
     return s;
+}
+
+#define CREATE_REPEATS 21
+
+static void round_stats(double *r, int n, double *med, double *lo, double *hi);
+
+static double now_ms(void) { return 1e3 * cli_now(); }
+
+/* The cost of creating a simulation (st_sim_new of paper-base, 100 cells):
+ * first with a pair law no simulation of this process has (an adhesion
+ * gamma of its own: the long-double table fit), then the median of
+ * CREATE_REPEATS more with the same law (the table from the cache). */
+static int creation(double *fit_ms, double *cached_ms) {
+    json_t *scene = st_scene_preset("paper-base");
+    st_error e = {0};
+    double t[CREATE_REPEATS];
+    json_t *g = json_real(7.0 + 1e-6 * (double)(getpid() % 1000 + 1)); /* a law not fitted before */
+    int bad = !scene || st_scene_override(scene, "forces.adhesion.gamma", g, &e);
+    json_decref(g);
+    for (int q = 0; q <= CREATE_REPEATS && !bad; q++) {
+        double t0 = now_ms();
+        st_sim *s = st_sim_new(scene, 1, &e);
+        double dt = now_ms() - t0;
+        bad = !s;
+        st_sim_free(s);
+        if (q == 0) *fit_ms = dt;
+        else t[q - 1] = dt;
+    }
+    json_decref(scene);
+    if (bad) return cli_fail("bench perf: creation", &e);
+    double lo, hi;
+    round_stats(t, CREATE_REPEATS, cached_ms, &lo, &hi);
+    return 0;
 }
 
 static int cmp_dbl(const void *a, const void *b) {
@@ -438,6 +474,8 @@ int cli_bench_perf(int argc, char **argv) {
         }
     }
     json_decref(snap);
+    double fit_ms = 0, cached_ms = 0;
+    if (creation(&fit_ms, &cached_ms)) return 1;
     if (json) {
         json_t *cases = json_array();
         for (int q = 0; q < NRES; q++) {
@@ -475,6 +513,8 @@ int cli_bench_perf(int argc, char **argv) {
                                           "base10_cell_steps_per_s", flat.cs10, "base100_cell_steps_per_s", flat.cs100,
                                           "ratio", flat.ratio, "ratio_median", flat.rmed, "ratio_min", flat.rmin,
                                           "ratio_max", flat.rmax, "ratio_of_best_rounds", flat.rbest));
+        json_object_set_new(o, "creation", json_pack("{s:s, s:f, s:f}", "scene", "paper-base (100 cells), a law not fitted before",
+                                                     "first_ms", fit_ms, "cached_law_ms", cached_ms));
         char *txt = json_dumps(o, JSON_INDENT(2) | JSON_REAL_PRECISION(6));
         printf("%s\n", txt);
         free(txt);
@@ -509,6 +549,9 @@ int cli_bench_perf(int argc, char **argv) {
             printf("\nflatness, base10 and base100 interleaved in %d rounds: %.3f and %.3f M cell-steps/s, cost per "
                    "cell-step %.3fx (rounds: median %.3fx, %.3f .. %.3f; best round over best round %.3fx)\n",
                    flat.rounds, flat.cs10 / 1e6, flat.cs100 / 1e6, flat.ratio, flat.rmed, flat.rmin, flat.rmax, flat.rbest);
+        printf("\ncreation of a simulation (paper-base, 100 cells): %.2f ms with a pair law not fitted before, %.3f ms "
+               "with one fitted before (the process's table cache; median of %d)\n",
+               fit_ms, cached_ms, CREATE_REPEATS);
     }
     return 0;
 }
