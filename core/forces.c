@@ -810,7 +810,7 @@ static void far_window(lawp *P, int inside) {
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     const int n = s->n;
     lawp P = lawp_of(c, c->adh ? c->rc2 : 1.0);
-    far_window(&P, !st_any_outside(pos, n, c->w, c->d));
+    far_window(&P, st_pos_inside(s, pos, c->w, c->d));
     lawc C = {0, 0, 0};
     rows_blocks(s, pos, f, 0, &P, 0, n, s->nl.kbuf, s->nl.kcap, &C);
     /* Dividing pairs, with their rest length, after everything else; pair()
@@ -994,7 +994,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     job.pos = pos;
     job.f = f;
     job.P = lawp_of(c, c->adh ? c->rc2 : 1.0);
-    far_window(&job.P, !st_any_outside(pos, n, c->w, c->d));
+    far_window(&job.P, st_pos_inside(s, pos, c->w, c->d));
     job.n = n;
     st_pool_run(s, threads, job.nch, par_pass1, &job);
     st_pool_run(s, threads, job.nch, par_pass2, &job);
@@ -1023,10 +1023,12 @@ static void membrane_forces(const st_sim *s, const double *pos, double *f) {
     for (int c0 = 0; c0 < n; c0 += ch) {
         int c1 = n - c0 < ch ? n : c0 + ch;
         if (!st_any_set(s->attached + c0, c1 - c0)) continue; /* no attached cell in this chunk */
-        for (int i = c0; i < c1; i++) {
-            if (!s->attached[i]) continue;
+        for (int b0 = c0; b0 < c1; b0 += ST_SCAN_CHUNK) { /* (a test's chunk may be larger) */
+        int idx[ST_SCAN_CHUNK], m = st_list_set(s->attached + b0, s->type + b0, p->alpha_prolif != 0, p->alpha_diff != 0,
+                                                c1 - b0 < ST_SCAN_CHUNK ? c1 - b0 : ST_SCAN_CHUNK, idx);
+        for (int q = 0; q < m; q++) { /* the attached cells with an adhesion */
+            const int i = b0 + idx[q];
             double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
-            if (a == 0) continue;
             const double *r = pos + 3 * i;
             if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
                 double v[3], da = st_anchor_vector(s, r, i, v);
@@ -1040,6 +1042,7 @@ static void membrane_forces(const st_sim *s, const double *pos, double *f) {
                 if (z <= 0 || z >= p->detach) continue;
                 f[3 * i + 2] += a * st_adhesion_f(2.0 * z, p->gamma);
             }
+        }
         }
     }
 }

@@ -330,6 +330,11 @@ struct st_sim {
     int *released;           /* scratch: daughters released this step (cap) */
     int nreleased;
     int moved_known, moved_bad; /* the guard's common-case test, done by the integrator's last pass (this step) */
+    /* perf: the commit wrapped every position into the box; the kernel's test
+     * of it (st_pos_inside) is skipped while s->pos is those positions */
+    const double *inside_pos;
+    long inside_steps;
+    double inside_w, inside_d;
     int scan_chunk;          /* tests: cells per chunk of the per-step scans (0: ST_SCAN_CHUNK) */
     long long *id;
     long long next_id;
@@ -508,7 +513,9 @@ static inline int st_scan_chunk(const st_sim *s) { return s->scan_chunk > 0 ? s-
 
 /* sim.c */
 int st_next_daughter(const st_sim *s, int i0); /* the first daughter of a dividing pair (sib >= 0, type 1) from slot i0 on, or n */
+int st_pos_inside(const st_sim *s, const double *pos, double w, double d); /* every x in [0, w), y in [0, d)? */
 int st_any_set(const uint8_t *a, int n);                          /* any of the n bytes set? (vectorised) */
+int st_list_set(const uint8_t *a, const uint8_t *type, int t0, int t1, int n, int *idx); /* the set ones, by type */
 int st_any_outside(const double *pos, int n, double w, double d); /* any x outside [0, w) or y outside [0, d)? */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err);
 void st_sim_derive(st_sim *s); /* rc and the adhesion table from s->P */

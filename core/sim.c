@@ -51,6 +51,11 @@ ST_CLONES int st_any_outside(const double *restrict pos, int n, double w, double
     return out;
 }
 
+int st_pos_inside(const st_sim *s, const double *pos, double w, double d) {
+    if (pos == s->inside_pos && s->steps == s->inside_steps && w == s->inside_w && d == s->inside_d) return 1;
+    return !st_any_outside(pos, s->n, w, d);
+}
+
 ST_CLONES static int any_above(const double *restrict pos, int n, double h) {
     int any = 0;
     for (int i = 0; i < n; i++) any |= pos[3 * i + 2] > h;
@@ -104,6 +109,21 @@ ST_CLONES int st_any_set(const uint8_t *restrict a, int n) {
     int any = 0;
     for (int i = 0; i < n; i++) any |= a[i];
     return any;
+}
+
+/* The positions among the n of the cells with a set byte in a (attached, say)
+ * whose type's flag is set (t0 for type 0, t1 for the others), ascending,
+ * into idx; returns how many (n <= ST_SCAN_CHUNK). Branch-free: the loop over
+ * them that follows has one exit to predict, not a branch a cell (a large
+ * tissue's pattern of them is not learnt; a small one's is). */
+ST_CLONES int st_list_set(const uint8_t *restrict a, const uint8_t *restrict type, int t0, int t1, int n,
+                          int *restrict idx) {
+    int k = 0;
+    for (int i = 0; i < n; i++) {
+        idx[k] = i;
+        k += (a[i] != 0) & (type[i] ? t1 : t0);
+    }
+    return k;
 }
 
 /* Any daughter of a dividing pair (sib >= 0, type 1) among the n? */
@@ -470,29 +490,63 @@ static int detach(st_sim *s) {
     return 0;
 }
 
-/* After a step, one pass over the cells: the periodic wrap (st_sim_wrap),
- * the membrane projection (with the jiggle, the random draws in cell order),
- * the pin of proliferative cells to their old heights, the ages. Per cell in
- * that order, as four passes one after the other would (each touches only
- * its own cell; on a large tissue a pass of its own streamed the positions
- * from DRAM once more, and some cell crosses the boundary in nearly every
- * step). */
+/* The cells of the n at or below the membrane (z <= 0), branch-free, as
+ * st_list_set. */
+ST_CLONES static int list_at_membrane(const double *restrict pos, int n, int *restrict idx) {
+    int k = 0;
+    for (int i = 0; i < n; i++) {
+        idx[k] = i;
+        k += pos[3 * i + 2] <= 0;
+    }
+    return k;
+}
+
+/* The ages advanced by dt; with pin, the proliferative cells (type 0) put
+ * back to their old heights (a select, the same bits as a branch). */
+ST_CLONES static void pin_and_age(double *restrict pos, const double *restrict old, const uint8_t *restrict type,
+                                  double *restrict age, int n, int pin, double dt) {
+    if (pin)
+        for (int i = 0; i < n; i++) pos[3 * i + 2] = type[i] == 0 ? old[3 * i + 2] : pos[3 * i + 2];
+    for (int i = 0; i < n; i++) age[i] += dt;
+}
+
+/* After a step: the periodic wrap (st_sim_wrap), the membrane projection
+ * (with the jiggle, the random draws in cell order), the pin of proliferative
+ * cells to their old heights, the ages. Each touches only its own cell, so a
+ * chunk of cells at a time takes them in turn, in that order, and does what
+ * one pass per cell in that order would; a pass over the cells of their own
+ * streamed the positions from DRAM once more on a large tissue, and a
+ * branch per cell on whether it is at the membrane or proliferative is not
+ * predicted there (a small tissue's pattern is learnt): the chunk's cells
+ * that concern each are listed branch-free first. */
 static void commit_cells(st_sim *s, const double *old, double dt) {
     const st_params *p = s->P;
-    const int mem = p->has_membrane, pin = p->pin_prolif;
+    const int mem = p->has_membrane, pin = p->pin_prolif, n = s->n;
     const double jig = p->jiggle, w = p->width, d = p->depth;
-    for (int i = 0; i < s->n; i++) {
-        double *r = s->pos + 3 * i;
-        wrap_cell(r, w, d);
-        if (mem && r[2] <= 0) {
-            if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
-            s->attached[i] = 1;
-            s->anchor[2 * i] = r[0];
-            s->anchor[2 * i + 1] = r[1];
+    int idx[ST_SCAN_CHUNK];
+    for (int c0 = 0; c0 < n; c0 += ST_SCAN_CHUNK) {
+        const int m = n - c0 < ST_SCAN_CHUNK ? n - c0 : ST_SCAN_CHUNK;
+        double *pos = s->pos + 3 * c0;
+        if (st_any_outside(pos, m, w, d))
+            for (int i = 0; i < m; i++) wrap_cell(pos + 3 * i, w, d);
+        if (mem) {
+            const int k = list_at_membrane(pos, m, idx);
+            for (int q = 0; q < k; q++) {
+                const int i = c0 + idx[q];
+                double *r = s->pos + 3 * i;
+                if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
+                s->attached[i] = 1;
+                s->anchor[2 * i] = r[0];
+                s->anchor[2 * i + 1] = r[1];
+            }
         }
-        if (pin && s->type[i] == 0) r[2] = old[3 * i + 2];
-        s->age[i] += dt;
+        pin_and_age(pos, old + 3 * c0, s->type + c0, s->age + c0, m, pin, dt);
     }
+    /* Wrapped (the membrane and the pin change only z): st_pos_inside needs no
+     * pass over them until the next step or a change of the box. */
+    s->inside_pos = s->pos;
+    s->inside_w = w;
+    s->inside_d = d;
 }
 
 /* The guard: every proposed position finite, no displacement over the limit. */
@@ -605,6 +659,7 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     s->pos = s->pnew;
     s->pnew = old;
     commit_cells(s, old, dt);
+    s->inside_steps = s->steps + 1;
     for (int k = 0; k < s->nreleased; k++)
         if (st_stats_record_height(s, s->pos[3 * s->released[k] + 2]))
             return st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
