@@ -37,7 +37,8 @@ st_status st_cells_reserve(st_sim *s, int cap) {
         st_grow((void **)&s->anchor, 2 * sizeof(double), cap) || st_grow((void **)&s->type, 1, cap) ||
         st_grow((void **)&s->attached, 1, cap) || st_grow((void **)&s->sib, sizeof(int), cap) ||
         st_grow((void **)&s->id, sizeof(long long), cap) || st_grow((void **)&s->bin_cells, sizeof(int), cap) ||
-        st_grow((void **)&s->cell_bin, sizeof(int), cap) || st_grow((void **)&s->released, sizeof(int), cap))
+        st_grow((void **)&s->cell_bin, sizeof(int), cap) || st_grow((void **)&s->released, sizeof(int), cap) ||
+        st_grow((void **)&s->mlist, sizeof(int), cap))
         return ST_ERR_NOMEM;
     /* Velocities of new cells read as zero until computed. */
     memset(s->vel + 3 * (size_t)s->cap, 0, 3 * sizeof(double) * (size_t)(cap - s->cap));

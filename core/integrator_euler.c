@@ -5,22 +5,10 @@
 #include "internal.h"
 #include "simd.h"
 
-/* y = x + dt v; returns whether a coordinate moved by more than c (or is
- * not finite): the guard's common-case test (sim.c any_moved) in the same
- * pass, on the same values. */
-ST_CLONES static int euler_pass(const double *restrict x, const double *restrict v, double *restrict y, long m, double dt,
-                                double c) {
-    int bad = 0;
-    for (long k = 0; k < m; k++) {
-        y[k] = x[k] + dt * v[k];
-        bad |= !(fabs(y[k] - x[k]) <= c);
-    }
-    return bad;
-}
-
 static st_status euler_step(st_sim *s, double dt, st_error *err) {
     st_rhs(s, s->pos, s->vel);
-    s->moved_bad = euler_pass(s->pos, s->vel, s->pnew, 3 * (long)s->n, dt, st_guard_c(s->P));
+    s->moved_bad = st_euler_propose(s, dt);
+    if (s->moved_bad < 0) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     s->moved_known = 1;
     s->accepted++;
     return ST_OK;

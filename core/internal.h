@@ -328,6 +328,9 @@ struct st_sim {
     uint8_t *attached;
     int *sib;                /* index of the dividing-pair sibling, or -1 */
     int *released;           /* scratch: daughters released this step (cap) */
+    int *mlist;              /* scratch: the cells forward Euler's proposal put at the membrane (cap) */
+    int nmlist;
+    int proposed_final;      /* this step's proposal is wrapped, projected and pinned already (st_euler_propose) */
     int nreleased;
     int moved_known, moved_bad; /* the guard's common-case test, done by the integrator's last pass (this step) */
     /* perf: the commit wrapped every position into the box; the kernel's test
@@ -513,6 +516,7 @@ static inline int st_scan_chunk(const st_sim *s) { return s->scan_chunk > 0 ? s-
 
 /* sim.c */
 int st_next_daughter(const st_sim *s, int i0); /* the first daughter of a dividing pair (sib >= 0, type 1) from slot i0 on, or n */
+int st_euler_propose(st_sim *s, double dt); /* forward Euler's pass with the commit's per-cell work; the guard's test */
 int st_pos_inside(const st_sim *s, const double *pos, double w, double d); /* every x in [0, w), y in [0, d)? */
 int st_any_set(const uint8_t *a, int n);                          /* any of the n bytes set? (vectorised) */
 int st_list_set(const uint8_t *a, const uint8_t *type, int t0, int t1, int n, int *idx); /* the set ones, by type */

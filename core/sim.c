@@ -121,7 +121,8 @@ ST_CLONES int st_list_set(const uint8_t *restrict a, const uint8_t *restrict typ
     int k = 0;
     for (int i = 0; i < n; i++) {
         idx[k] = i;
-        k += (a[i] != 0) & (type[i] ? t1 : t0);
+        const int ty = type[i] != 0; /* (t1 if ty else t0, as bits: a ?: here compiles to a branch) */
+        k += (a[i] != 0) & ((t1 & ty) | (t0 & (ty ^ 1)));
     }
     return k;
 }
@@ -212,6 +213,7 @@ void st_sim_free(st_sim *s) {
     free(s->attached);
     free(s->sib);
     free(s->released);
+    free(s->mlist);
     free(s->id);
     free(s->bin_start);
     free(s->bin_cells);
@@ -501,13 +503,33 @@ ST_CLONES static int list_at_membrane(const double *restrict pos, int n, int *re
     return k;
 }
 
-/* The ages advanced by dt; with pin, the proliferative cells (type 0) put
- * back to their old heights (a select, the same bits as a branch). */
-ST_CLONES static void pin_and_age(double *restrict pos, const double *restrict old, const uint8_t *restrict type,
-                                  double *restrict age, int n, int pin, double dt) {
-    if (pin)
-        for (int i = 0; i < n; i++) pos[3 * i + 2] = type[i] == 0 ? old[3 * i + 2] : pos[3 * i + 2];
+/* With pin, the proliferative cells (type 0) put back to their old heights
+ * (a select, the same bits as a branch); the ages advanced by dt. */
+ST_CLONES static void pin_z(double *restrict pos, const double *restrict old, const uint8_t *restrict type, int n) {
+    for (int i = 0; i < n; i++) { /* as bits: a ?: on doubles compiles to a branch, unpredictable here */
+        uint64_t a, b, m = -(uint64_t)(type[i] == 0);
+        memcpy(&a, old + 3 * i + 2, 8);
+        memcpy(&b, pos + 3 * i + 2, 8);
+        b = (a & m) | (b & ~m);
+        memcpy(pos + 3 * i + 2, &b, 8);
+    }
+}
+
+ST_CLONES static void add_dt(double *restrict age, int n, double dt) {
     for (int i = 0; i < n; i++) age[i] += dt;
+}
+
+/* y = x + dt v; returns whether a coordinate moved by more than c (or is
+ * not finite): the guard's common-case test (any_moved) in the same pass, on
+ * the same values. */
+ST_CLONES static int euler_pass(const double *restrict x, const double *restrict v, double *restrict y, long m, double dt,
+                                double c) {
+    int bad = 0;
+    for (long k = 0; k < m; k++) {
+        y[k] = x[k] + dt * v[k];
+        bad |= !(fabs(y[k] - x[k]) <= c);
+    }
+    return bad;
 }
 
 /* After a step: the periodic wrap (st_sim_wrap), the membrane projection
@@ -540,13 +562,67 @@ static void commit_cells(st_sim *s, const double *old, double dt) {
                 s->anchor[2 * i + 1] = r[1];
             }
         }
-        pin_and_age(pos, old + 3 * c0, s->type + c0, s->age + c0, m, pin, dt);
+        if (pin) pin_z(pos, old + 3 * c0, s->type + c0, m);
+        add_dt(s->age + c0, m, dt);
     }
     /* Wrapped (the membrane and the pin change only z): st_pos_inside needs no
      * pass over them until the next step or a change of the box. */
     s->inside_pos = s->pos;
     s->inside_w = w;
     s->inside_d = d;
+}
+
+/* Forward Euler's proposal pnew = pos + dt vel, and chunk by chunk, while
+ * its cells are in L1, the commit's work on them as commit_cells does it:
+ * the wrap, the membrane projection with its draws (in cell order), the pin.
+ * So no pass reads the proposal back, nor the old positions again (on a
+ * large tissue each was a stream from DRAM). Beyond pnew it changes only the
+ * random state (the step's journal takes it first, and puts it back if the
+ * guard refuses the step) and s->mlist, the cells it put at the membrane,
+ * whose attachment and anchors commit_apply sets with the ages once the
+ * guard has passed. Returns the guard's common-case test on the raw
+ * proposal (the guard's exact test recomputes that); -1: out of memory,
+ * nothing changed. */
+int st_euler_propose(st_sim *s, double dt) {
+    const st_params *p = s->P;
+    const int mem = p->has_membrane, pin = p->pin_prolif, n = s->n;
+    const double jig = p->jiggle, w = p->width, d = p->depth, c = st_guard_c(p);
+    if (mem && ck_take(s)) return -1;
+    int idx[ST_SCAN_CHUNK], bad = 0, nm = 0;
+    for (int c0 = 0; c0 < n; c0 += ST_SCAN_CHUNK) {
+        const int m = n - c0 < ST_SCAN_CHUNK ? n - c0 : ST_SCAN_CHUNK;
+        const double *x = s->pos + 3 * c0;
+        double *y = s->pnew + 3 * c0;
+        bad |= euler_pass(x, s->vel + 3 * c0, y, 3L * m, dt, c);
+        if (st_any_outside(y, m, w, d))
+            for (int i = 0; i < m; i++) wrap_cell(y + 3 * i, w, d);
+        if (mem) {
+            const int k = list_at_membrane(y, m, idx);
+            for (int q = 0; q < k; q++) {
+                double *r = y + 3 * idx[q];
+                if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
+                s->mlist[nm++] = c0 + idx[q];
+            }
+        }
+        if (pin) pin_z(y, x, s->type + c0, m);
+    }
+    s->nmlist = nm;
+    s->proposed_final = 1;
+    return bad;
+}
+
+/* The rest of the commit after st_euler_propose (s->pos is its proposal). */
+static void commit_apply(st_sim *s, double dt) {
+    for (int q = 0; q < s->nmlist; q++) {
+        const int i = s->mlist[q];
+        s->attached[i] = 1;
+        s->anchor[2 * i] = s->pos[3 * i];
+        s->anchor[2 * i + 1] = s->pos[3 * i + 1];
+    }
+    add_dt(s->age, s->n, dt);
+    s->inside_pos = s->pos;
+    s->inside_w = s->P->width;
+    s->inside_d = s->P->depth;
 }
 
 /* The guard: every proposed position finite, no displacement over the limit. */
@@ -568,6 +644,11 @@ static st_status guard(st_sim *s, double dt, st_error *err) {
     if (!bad) return ST_OK;
     for (int i = 0; i < s->n; i++) {
         const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
+        double raw[3];
+        if (s->proposed_final) { /* st_euler_propose's raw proposal, as euler_pass made it */
+            for (int k = 0; k < 3; k++) raw[k] = a[k] + dt * s->vel[3 * i + k];
+            b = raw;
+        }
         double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
         double d2 = dx * dx + dy * dy + dz * dz;
         if (!(d2 <= lim2) || !isfinite(b[0]) || !isfinite(b[1]) || !isfinite(b[2])) {
@@ -633,6 +714,7 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     }
 
     s->moved_known = 0;
+    s->proposed_final = 0;
     rc = st_integrators[p->integrator]->step(s, dt, err);
     if (!rc) rc = guard(s, dt, err);
     if (rc) { /* undo the step's events: the state is exactly the one before the step, counters
@@ -658,7 +740,10 @@ st_status st_sim_step_one(st_sim *s, st_error *err) {
     double *old = s->pos;
     s->pos = s->pnew;
     s->pnew = old;
-    commit_cells(s, old, dt);
+    if (s->proposed_final)
+        commit_apply(s, dt);
+    else
+        commit_cells(s, old, dt);
     s->inside_steps = s->steps + 1;
     for (int k = 0; k < s->nreleased; k++)
         if (st_stats_record_height(s, s->pos[3 * s->released[k] + 2]))
@@ -764,7 +849,7 @@ void st_sim_nlist_counts(const st_sim *s, long *builds, long *repairs) {
 }
 
 size_t st_sim_memory(const st_sim *s) {
-    size_t per = 3 * 8 * 3 + 3 * 8 * ST_WORK_VECTORS + 8 * 2 + 8 * 2 + 2 + 4 + 8 + 4 + 4;
+    size_t per = 3 * 8 * 3 + 3 * 8 * ST_WORK_VECTORS + 8 * 2 + 8 * 2 + 2 + 4 + 8 + 4 + 4 + 4 + 4;
     return sizeof *s + (size_t)s->cap * per + (size_t)s->bins_cap * 4 + (size_t)s->samples_cap * sizeof(st_sample) +
            (size_t)s->heights_cap * 16 + (size_t)s->nphases * sizeof(st_phase) +
            st_nlist_memory(&s->nl); /* perf: neighbour list */

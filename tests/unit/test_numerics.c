@@ -8,6 +8,7 @@
 #include "check.h"
 #include "internal.h"
 #include "rosw.h"
+#include "simd.h"
 
 void st_sdirk2_jv_test(st_sim *s, const double *v, double *out, double *secs);
 
@@ -154,6 +155,37 @@ int main(void) {
         for (int m = 1; m < 5; m++)
             CHECK(fabs(d[m] - d[0]) < 0.03, "two cells: %s (tol 0.03 CD) moves them as euler does: d = %.4f (euler %.4f)",
                   methods[m], d[m], d[0]);
+    }
+
+    /* --- the guard's exact test judges the raw proposal ---------------------------
+     * Two overlapping cells along x, one 0.02 CD from the face x = 0: repulsion
+     * pushes it across the face in the first step. With the threshold 1.2 times
+     * its displacement, the common-case test (a coordinate beyond 0.577 of the
+     * threshold) sends the step to the exact test, which must accept it. Forward
+     * Euler's proposal is wrapped (and projected and pinned) as it is made
+     * (st_euler_propose); judged wrapped, the cell would seem to move ~10 CD. */
+    {
+        static const char *FACE = "{\"domain\": {\"width\": 10, \"depth\": 10, \"height\": 10},"
+                                  " \"cells\": {\"list\": [{\"x\": 0.02, \"y\": 5, \"z\": 5, \"type\": \"diff\"},"
+                                  " {\"x\": 0.52, \"y\": 5, \"z\": 5, \"type\": \"diff\"}]},"
+                                  " \"forces\": {\"repulsion\": {\"k\": 15}}, \"stats\": {\"interval\": 0.25},"
+                                  " \"integrator\": {\"method\": \"euler\", \"dt\": 0.002}, \"hours\": 1}";
+        st_sim *a = with_method(FACE, "euler", &e);
+        st_status ra = a ? st_sim_step(a, 1, NULL, &e) : ST_ERR_INVALID;
+        double dx = a ? st_min_image(a->pos[0] - 0.02, 10, 0.1) : 0;
+        CHECK(ra == ST_OK && a->pos[0] > 5 && dx < -0.01, "a cell pushed across the face x = 0 in one step (x = %.4f, dx = %.4f)",
+              a ? a->pos[0] : 0, dx);
+        json_t *sc = json_loads(FACE, 0, NULL), *thr = json_real(1.2 * fabs(dx));
+        st_scene_set(sc, "limits.movement_threshold", thr, NULL);
+        json_decref(thr);
+        st_error e2 = {0};
+        st_sim *b = st_sim_new(sc, -1, &e2);
+        json_decref(sc);
+        st_status rb = b ? st_sim_step(b, 1, NULL, &e2) : ST_ERR_INVALID;
+        CHECK(rb == ST_OK && a && !memcmp(a->pos, b->pos, 6 * sizeof(double)),
+              "with the threshold 1.2 x its displacement the step is taken, the same bits (%s)", rb ? e2.message : "ok");
+        st_sim_free(a);
+        st_sim_free(b);
     }
 
     /* --- a sub-stepping method is not held to the threshold over a whole event step
