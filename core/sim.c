@@ -69,16 +69,12 @@ ST_CLONES static int any_moved(const double *restrict a, const double *restrict 
     return bad;
 }
 
-/* flag[i] = cell i is proliferative and at the end of its cycle
- * (st_cycle_length's sum, in its order); returns how many. */
-ST_CLONES static int ready_flags(const uint8_t *restrict type, const double *restrict age, const double *restrict g1, int n,
-                                 double m, double sp, double g2, int *restrict flag) {
+/* How many of the n cells are proliferative and at the end of their cycle
+ * (st_cycle_length's sum, in its order). */
+ST_CLONES static int count_ready(const uint8_t *restrict type, const double *restrict age, const double *restrict g1,
+                                 int n, double m, double sp, double g2) {
     int ready = 0;
-    for (int i = 0; i < n; i++) {
-        int r = (type[i] == 0) & (age[i] >= m + g1[i] + sp + g2);
-        flag[i] = r;
-        ready += r;
-    }
+    for (int i = 0; i < n; i++) ready += (type[i] == 0) & (age[i] >= m + g1[i] + sp + g2);
     return ready;
 }
 
@@ -96,12 +92,6 @@ static int next_above(const double *pos, int i0, int n, double h, int ch) {
             if (pos[3 * i + 2] > h) return i;
     }
     return n;
-}
-
-ST_CLONES static int any_flag(const int *restrict flag, int n) {
-    int any = 0;
-    for (int i = 0; i < n; i++) any |= flag[i];
-    return any;
 }
 
 /* Any of the n bytes set? */
@@ -396,22 +386,26 @@ static st_status check_max_cells(st_sim *s, st_error *err) {
 static st_status divide(st_sim *s, st_error *err) {
     const st_params *p = s->P;
     int n0 = s->n;
-    /* The ready cells' flags in s->released (free until release_pairs). */
-    int *flag = s->released;
-    int ready = ready_flags(s->type, s->age, s->g1, n0, p->m, p->s, p->g2, flag);
+    /* How many are ready in each chunk, in s->released (free until
+     * release_pairs): one pass that reads the cells and writes a count per
+     * chunk; each cell's own test again only in the chunks with some. */
+    int *cnt = s->released, ready = 0;
+    const int ch = st_scan_chunk(s);
+    for (int c0 = 0, c = 0; c0 < n0; c0 += ch, c++)
+        ready += cnt[c] = count_ready(s->type + c0, s->age + c0, s->g1 + c0, n0 - c0 < ch ? n0 - c0 : ch, p->m, p->s, p->g2);
     if (!ready) return ST_OK;
     if (ck_take(s)) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
     if (n0 + ready > s->cap) {
         if (st_cells_reserve(s, (int)st_next_cap(s->cap, n0 + ready, 64))) return st_error_set(err, ST_ERR_NOMEM, "", "out of memory at t = %g h", s->t);
-        flag = s->released; /* moved, its contents kept */
+        cnt = s->released; /* moved, its contents kept */
     }
     double ld = p->spring_length;
-    const int ch = st_scan_chunk(s);
-    for (int c0 = 0; c0 < n0; c0 += ch) {
+    for (int c0 = 0, c = 0; c0 < n0; c0 += ch, c++) {
         int c1 = n0 - c0 < ch ? n0 : c0 + ch;
-        if (!any_flag(flag + c0, c1 - c0)) continue; /* none ready in this chunk */
+        if (!cnt[c]) continue; /* none ready in this chunk */
         for (int i = c0; i < c1; i++) {
-            if (!flag[i]) continue;
+            /* (the test of count_ready; a division changes only its own cell's age and g1 and appends) */
+            if (!((s->type[i] == 0) & (s->age[i] >= p->m + s->g1[i] + p->s + p->g2))) continue;
             /* journal: the parent, its old partner, and the slot the daughter
              * takes (one that sloughing emptied in this step) */
             if (ck_slot(s, i) || ck_slot(s, s->sib[i]) || ck_slot(s, s->n))
