@@ -496,15 +496,14 @@ ST_AVX512 static long scan_avx512(const float *restrict bx, const float *restric
                  hi = _mm512_set1_ps(geo[6]), lo2 = _mm512_set1_ps(geo[7]), vx = _mm512_set1_ps(xi),
                  vy = _mm512_set1_ps(yi), vz = _mm512_set1_ps(zi);
     const __m512i ab = _mm512_set1_epi32(above);
-    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     long len = 0;
     for (int jj = lo; jj < e1; jj += 16) {
         __mmask16 live = e1 - jj >= 16 ? 0xffff : (__mmask16)((1u << (e1 - jj)) - 1);
         __m512 dx = _mm512_sub_ps(_mm512_maskz_loadu_ps(live, bx + jj), vx),
                dy = _mm512_sub_ps(_mm512_maskz_loadu_ps(live, by + jj), vy),
                dz = _mm512_sub_ps(_mm512_maskz_loadu_ps(live, bz + jj), vz);
-        dx = _mm512_sub_ps(dx, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dx, iw), near), w));
-        dy = _mm512_sub_ps(dy, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dy, id), near), d));
+        dx = _mm512_sub_ps(dx, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dx, iw), ST_RNDN), w));
+        dy = _mm512_sub_ps(dy, _mm512_mul_ps(_mm512_roundscale_ps(_mm512_mul_ps(dy, id), ST_RNDN), d));
         __m512 d2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)), _mm512_mul_ps(dz, dz));
         __m512 hh = _mm512_add_ps(hi, _mm512_maskz_loadu_ps(live, bh + jj));
         __m512 r = _mm512_add_ps(rcm, _mm512_mask_blend_ps(_mm512_cmp_ps_mask(hh, skin, _CMP_LT_OQ), skin, hh));
@@ -529,7 +528,6 @@ ST_AVX2 static long scan_avx2(const float *restrict bx, const float *restrict by
                  hi = _mm256_set1_ps(geo[6]), lo2 = _mm256_set1_ps(geo[7]), vx = _mm256_set1_ps(xi),
                  vy = _mm256_set1_ps(yi), vz = _mm256_set1_ps(zi);
     const __m256i ab = _mm256_set1_epi32(above);
-    const int near = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
     long len = 0;
     for (int jj = lo; jj < e1; jj += 8) {
         const int left = e1 - jj;
@@ -539,8 +537,8 @@ ST_AVX2 static long scan_avx2(const float *restrict bx, const float *restrict by
         __m256 dx = _mm256_sub_ps(_mm256_maskload_ps(bx + jj, live), vx),
                dy = _mm256_sub_ps(_mm256_maskload_ps(by + jj, live), vy),
                dz = _mm256_sub_ps(_mm256_maskload_ps(bz + jj, live), vz);
-        dx = _mm256_sub_ps(dx, _mm256_mul_ps(_mm256_round_ps(_mm256_mul_ps(dx, iw), near), w));
-        dy = _mm256_sub_ps(dy, _mm256_mul_ps(_mm256_round_ps(_mm256_mul_ps(dy, id), near), d));
+        dx = _mm256_sub_ps(dx, _mm256_mul_ps(_mm256_round_ps(_mm256_mul_ps(dx, iw), ST_RNDN), w));
+        dy = _mm256_sub_ps(dy, _mm256_mul_ps(_mm256_round_ps(_mm256_mul_ps(dy, id), ST_RNDN), d));
         __m256 d2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
         __m256 hh = _mm256_add_ps(hi, _mm256_maskload_ps(bh + jj, live));
         __m256 r = _mm256_add_ps(rcm, _mm256_blendv_ps(skin, hh, _mm256_cmp_ps(hh, skin, _CMP_LT_OQ)));

@@ -498,7 +498,7 @@ ST_CLONES static int list_at_membrane(const double *restrict pos, int n, int *re
 }
 
 /* With pin, the proliferative cells (type 0) put back to their old heights
- * (a select, the same bits as a branch); the ages advanced by dt. */
+ * (a select, the same bits as a branch). */
 ST_CLONES static void pin_z(double *restrict pos, const double *restrict old, const uint8_t *restrict type, int n) {
     for (int i = 0; i < n; i++) { /* as bits: a ?: on doubles compiles to a branch, unpredictable here */
         uint64_t a, b, m = -(uint64_t)(type[i] == 0);
@@ -526,79 +526,78 @@ ST_CLONES static int euler_pass(const double *restrict x, const double *restrict
     return bad;
 }
 
-/* After a step: the periodic wrap (st_sim_wrap), the membrane projection
- * (with the jiggle, the random draws in cell order), the pin of proliferative
- * cells to their old heights, the ages. Each touches only its own cell, so a
- * chunk of cells at a time takes them in turn, in that order, and does what
- * one pass per cell in that order would; a pass over the cells of their own
- * streamed the positions from DRAM once more on a large tissue, and a
- * branch per cell on whether it is at the membrane or proliferative is not
- * predicted there (a small tissue's pattern is learnt): the chunk's cells
- * that concern each are listed branch-free first. */
-static void commit_cells(st_sim *s, const double *old, double dt) {
+/* The commit's work on the m cells c0 .. of the new positions y (old: their
+ * positions before the step): the periodic wrap (st_sim_wrap), the membrane
+ * projection (with the jiggle: the random draws in cell order), the pin of
+ * proliferative cells to their old heights. Each touches only its own cell,
+ * so taking them in turn over a chunk does what one pass per cell in that
+ * order would. A branch per cell on whether it is at the membrane or
+ * proliferative is not predicted on a large tissue (a small one's pattern is
+ * learnt): the chunk's cells at the membrane are listed branch-free first,
+ * and the pin is a select. Those cells become attached with their anchors
+ * here, or (mlist) are listed for commit_apply. Returns how many it listed. */
+static int commit_chunk(st_sim *s, double *y, const double *old, int c0, int m, int *mlist) {
     const st_params *p = s->P;
-    const int mem = p->has_membrane, pin = p->pin_prolif, n = s->n;
-    const double jig = p->jiggle, w = p->width, d = p->depth;
-    int idx[ST_SCAN_CHUNK];
-    for (int c0 = 0; c0 < n; c0 += ST_SCAN_CHUNK) {
-        const int m = n - c0 < ST_SCAN_CHUNK ? n - c0 : ST_SCAN_CHUNK;
-        double *pos = s->pos + 3 * c0;
-        if (st_any_outside(pos, m, w, d))
-            for (int i = 0; i < m; i++) wrap_cell(pos + 3 * i, w, d);
-        if (mem) {
-            const int k = list_at_membrane(pos, m, idx);
-            for (int q = 0; q < k; q++) {
-                const int i = c0 + idx[q];
-                double *r = s->pos + 3 * i;
-                if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
+    const double w = p->width, d = p->depth;
+    int idx[ST_SCAN_CHUNK], k = 0;
+    if (st_any_outside(y, m, w, d))
+        for (int i = 0; i < m; i++) wrap_cell(y + 3 * i, w, d);
+    if (p->has_membrane) {
+        k = list_at_membrane(y, m, idx);
+        for (int q = 0; q < k; q++) {
+            double *r = y + 3 * idx[q];
+            const int i = c0 + idx[q];
+            if (r[2] < 0) r[2] = p->jiggle * gsl_rng_uniform(s->rng);
+            if (mlist) {
+                mlist[q] = i;
+            } else {
                 s->attached[i] = 1;
                 s->anchor[2 * i] = r[0];
                 s->anchor[2 * i + 1] = r[1];
             }
         }
-        if (pin) pin_z(pos, old + 3 * c0, s->type + c0, m);
-        add_dt(s->age + c0, m, dt);
     }
-    /* Wrapped (the membrane and the pin change only z): st_pos_inside needs no
-     * pass over them until the next step or a change of the box. */
-    s->inside_pos = s->pos;
-    s->inside_w = w;
-    s->inside_d = d;
+    if (p->pin_prolif) pin_z(y, old, s->type + c0, m);
+    return k;
 }
 
-/* Forward Euler's proposal pnew = pos + dt vel, and chunk by chunk, while
- * its cells are in L1, the commit's work on them as commit_cells does it:
- * the wrap, the membrane projection with its draws (in cell order), the pin.
- * So no pass reads the proposal back, nor the old positions again (on a
- * large tissue each was a stream from DRAM). Beyond pnew it changes only the
- * random state (the step's journal takes it first, and puts it back if the
- * guard refuses the step) and s->mlist, the cells it put at the membrane,
- * whose attachment and anchors commit_apply sets with the ages once the
- * guard has passed. Returns the guard's common-case test on the raw
- * proposal (the guard's exact test recomputes that); -1: out of memory,
- * nothing changed. */
+/* The positions are wrapped (the membrane and the pin change only z):
+ * st_pos_inside needs no pass over them until the next step or a change of
+ * the box. */
+static void inside_now(st_sim *s) {
+    s->inside_pos = s->pos;
+    s->inside_w = s->P->width;
+    s->inside_d = s->P->depth;
+}
+
+/* After a step: commit_chunk over the cells, chunk by chunk, then the ages. */
+static void commit_cells(st_sim *s, const double *old, double dt) {
+    for (int c0 = 0; c0 < s->n; c0 += ST_SCAN_CHUNK) {
+        const int m = s->n - c0 < ST_SCAN_CHUNK ? s->n - c0 : ST_SCAN_CHUNK;
+        commit_chunk(s, s->pos + 3 * c0, old + 3 * c0, c0, m, NULL);
+        add_dt(s->age + c0, m, dt);
+    }
+    inside_now(s);
+}
+
+/* Forward Euler's proposal pnew = pos + dt vel, with commit_chunk on each
+ * chunk as it is made, while its cells are in L1: no pass reads the proposal
+ * back, nor the old positions again (on a large tissue each was a stream
+ * from DRAM). Beyond pnew it changes only the random state (the step's
+ * journal takes it first, and puts it back if the guard refuses the step)
+ * and s->mlist, the cells it put at the membrane, which commit_apply
+ * attaches with their anchors, with the ages, once the guard has passed.
+ * Returns the guard's common-case test on the raw proposal (the guard's
+ * exact test recomputes that); -1: out of memory, nothing changed. */
 int st_euler_propose(st_sim *s, double dt) {
-    const st_params *p = s->P;
-    const int mem = p->has_membrane, pin = p->pin_prolif, n = s->n;
-    const double jig = p->jiggle, w = p->width, d = p->depth, c = st_guard_c(p);
-    if (mem && ck_take(s)) return -1;
-    int idx[ST_SCAN_CHUNK], bad = 0, nm = 0;
+    const int n = s->n;
+    const double c = st_guard_c(s->P);
+    if (s->P->has_membrane && ck_take(s)) return -1;
+    int bad = 0, nm = 0;
     for (int c0 = 0; c0 < n; c0 += ST_SCAN_CHUNK) {
         const int m = n - c0 < ST_SCAN_CHUNK ? n - c0 : ST_SCAN_CHUNK;
-        const double *x = s->pos + 3 * c0;
-        double *y = s->pnew + 3 * c0;
-        bad |= euler_pass(x, s->vel + 3 * c0, y, 3L * m, dt, c);
-        if (st_any_outside(y, m, w, d))
-            for (int i = 0; i < m; i++) wrap_cell(y + 3 * i, w, d);
-        if (mem) {
-            const int k = list_at_membrane(y, m, idx);
-            for (int q = 0; q < k; q++) {
-                double *r = y + 3 * idx[q];
-                if (r[2] < 0) r[2] = jig * gsl_rng_uniform(s->rng);
-                s->mlist[nm++] = c0 + idx[q];
-            }
-        }
-        if (pin) pin_z(y, x, s->type + c0, m);
+        bad |= euler_pass(s->pos + 3 * c0, s->vel + 3 * c0, s->pnew + 3 * c0, 3L * m, dt, c);
+        nm += commit_chunk(s, s->pnew + 3 * c0, s->pos + 3 * c0, c0, m, s->mlist + nm);
     }
     s->nmlist = nm;
     s->proposed_final = 1;
@@ -614,9 +613,7 @@ static void commit_apply(st_sim *s, double dt) {
         s->anchor[2 * i + 1] = s->pos[3 * i + 1];
     }
     add_dt(s->age, s->n, dt);
-    s->inside_pos = s->pos;
-    s->inside_w = s->P->width;
-    s->inside_d = s->P->depth;
+    inside_now(s);
 }
 
 /* The guard: every proposed position finite, no displacement over the limit. */

@@ -11,7 +11,10 @@
 /* One clone of a plain C loop per instruction set (x86-64-v4, v3 and the
  * baseline), picked at load time: the compiler vectorises each at its width.
  * For loops whose lanes are independent IEEE operations (the same bits on
- * every clone) or whose result is a decision. */
+ * every clone) or whose result is a decision. gcc only: clang 14 leaves a
+ * clone's resolver unexported to other files, so its build (the fuzzers:
+ * tests/fuzz) compiles these loops once, for the baseline; the hand-written
+ * paths below it compiles as gcc does. */
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
 #define ST_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #else
@@ -24,8 +27,11 @@
  * of st_min_image4 and st_min_image8; branch-free, no masks. */
 static inline double st_min_image(double dx, double w, double iw) { return dx - __builtin_rint(dx * iw) * w; }
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(ST_NO_CLONES)
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(ST_NO_CLONES)
 #include <immintrin.h>
+/* Round to nearest (ties to even), no exception: the rounding immediate
+ * (a constant expression, as clang requires). */
+#define ST_RNDN (_MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC)
 #define ST_HAVE_AVX512 1
 #define ST_AVX512 __attribute__((target("avx512f,avx512vl")))
 
