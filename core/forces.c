@@ -807,6 +807,40 @@ static void far_window(lawp *P, int inside) {
     P->fx0 = c, P->fx1 = P->w - c, P->fy0 = c, P->fy1 = P->d - c;
 }
 
+/* The cells i of the m from i0 whose sibling j comes after them (a dividing
+ * pair starts at i), ascending, into idx; branch-free (see st_list_set). */
+ST_CLONES static int list_pair_from(const int *restrict sib, int i0, int m, int *restrict idx) {
+    int k = 0;
+    for (int q = 0; q < m; q++) {
+        idx[k] = q;
+        k += sib[q] > i0 + q;
+    }
+    return k;
+}
+
+/* The dividing pairs, with their rest length, after the list's pairs, in
+ * ascending i; pair() counts them. A daughter sits far from its parent in
+ * memory (appended at the end until the next locality sort): the partners'
+ * positions and forces are fetched for the whole chunk before its pairs. */
+static void dividing_pairs(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
+    const int n = s->n;
+    int idx[ST_SCAN_CHUNK];
+    for (int c0 = 0; c0 < n; c0 += ST_SCAN_CHUNK) {
+        const int m = n - c0 < ST_SCAN_CHUNK ? n - c0 : ST_SCAN_CHUNK;
+        if (!any_pair_from(s->sib + c0, c0, m)) continue; /* the common case: no pair starts in this chunk */
+        const int k = list_pair_from(s->sib + c0, c0, m, idx);
+        for (int q = 0; q < k; q++) {
+            const int j = s->sib[c0 + idx[q]];
+            __builtin_prefetch(pos + 3 * j);
+            __builtin_prefetch(f + 3 * j, 1);
+        }
+        for (int q = 0; q < k; q++) {
+            const int i = c0 + idx[q];
+            pair(s, pos, f, i, s->sib[i], c, 0);
+        }
+    }
+}
+
 static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
     const int n = s->n;
     lawp P = lawp_of(c, c->adh ? c->rc2 : 1.0);
@@ -818,13 +852,7 @@ static void pairs_verlet(st_sim *s, const double *restrict pos, double *restrict
     c->npairs = C.npairs;
     c->clamps = C.clamps;
     c->zero = C.zero;
-    const int ch = st_scan_chunk(s);
-    for (int c0 = 0; c0 < n; c0 += ch) {
-        int c1 = n - c0 < ch ? n : c0 + ch;
-        if (!any_pair_from(s->sib + c0, c0, c1 - c0)) continue; /* the common case: no pair starts in this chunk */
-        for (int i = c0; i < c1; i++)
-            if (s->sib[i] > i) pair(s, pos, f, i, s->sib[i], c, 0);
-    }
+    dividing_pairs(s, pos, f, c);
 }
 
 /* For bench/cache_probe.c: the serial kernel over rows r0 .. r1 - 1 alone,
@@ -1009,9 +1037,7 @@ static int pairs_threaded(st_sim *s, const double *pos, double *f, pctx *c, int 
     c->npairs = npairs;
     c->clamps = clamps;
     c->zero = zero;
-    if (nsib)
-        for (int i = 0; i < n; i++)
-            if (s->sib[i] > i) pair(s, pos, f, i, s->sib[i], c, 0);
+    if (nsib) dividing_pairs(s, pos, f, c);
     return 0;
 }
 
