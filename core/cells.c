@@ -40,6 +40,7 @@ st_status st_cells_reserve(st_sim *s, int cap) {
         st_grow((void **)&s->cell_bin, sizeof(int), cap) || st_grow((void **)&s->released, sizeof(int), cap) ||
         st_grow((void **)&s->mlist, sizeof(int), cap))
         return ST_ERR_NOMEM;
+    s->inside_pos = NULL; /* (st_pos_inside: the block may move, and its address be reused) */
     /* Velocities of new cells read as zero until computed. */
     memset(s->vel + 3 * (size_t)s->cap, 0, 3 * sizeof(double) * (size_t)(cap - s->cap));
     s->cap = cap;

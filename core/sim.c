@@ -636,8 +636,9 @@ static st_status guard(st_sim *s, double dt, st_error *err) {
     for (int i = 0; i < s->n; i++) {
         const double *a = s->pos + 3 * i, *b = s->pnew + 3 * i;
         double raw[3];
-        if (s->proposed_final) { /* st_euler_propose's raw proposal, as euler_pass made it */
-            for (int k = 0; k < 3; k++) raw[k] = a[k] + dt * s->vel[3 * i + k];
+        if (s->proposed_final) { /* st_euler_propose's raw proposal: euler_pass itself (the same clone, the same
+                                  * operations, whatever the build's contraction of a * b + c) */
+            euler_pass(a, s->vel + 3 * i, raw, 3, dt, 0);
             b = raw;
         }
         double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];

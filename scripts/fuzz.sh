@@ -17,7 +17,7 @@ san="-fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=
 build() {
   command -v clang >/dev/null || { echo "scripts/fuzz.sh: clang is missing (scripts/deps.sh test installs it)" >&2; exit 1; }
   make -s -j2 --no-print-directory B=build/fuzz CC=clang OPT="-O1 -g $san -fsanitize=fuzzer-no-link" \
-    CFLAGS="-O1 -g $san -fsanitize=fuzzer-no-link -std=c11 -D_GNU_SOURCE -w -pthread" build/fuzz/libstratum.a build/fuzz/stratumd
+    CFLAGS="-O1 -g $san -fsanitize=fuzzer-no-link -std=c11 -D_GNU_SOURCE -ffp-contract=off -w -pthread" build/fuzz/libstratum.a build/fuzz/stratumd
   for t in $targets; do
     if [ ! -x build/fuzz/fuzz_$t ] || [ tests/fuzz/fuzz_$t.c -nt build/fuzz/fuzz_$t ] || [ tests/fuzz/fuzz.h -nt build/fuzz/fuzz_$t ] ||
        [ build/fuzz/libstratum.a -nt build/fuzz/fuzz_$t ]; then

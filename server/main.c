@@ -11,6 +11,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <gsl/gsl_errno.h>
+
 #include "server.h"
 
 sd_config sd_cfg;
@@ -148,6 +150,7 @@ static void sd_save_job(sd_job *j, void *ctx) {
 }
 
 int main(int argc, char **argv) {
+    gsl_set_error_handler_off(); /* a job's GSL failure (out of memory) is its error, not the daemon's abort */
     snprintf(sd_cfg.bind, sizeof sd_cfg.bind, "127.0.0.1");
     sd_cfg.port = 8750;
     sd_cfg.max_jobs = 32;

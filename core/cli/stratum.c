@@ -19,6 +19,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <gsl/gsl_errno.h>
+
 #include "cli.h"
 
 double cli_now(void) {
@@ -336,6 +338,7 @@ static void usage_bench(FILE *f) {
 }
 
 int main(int argc, char **argv) {
+    gsl_set_error_handler_off(); /* GSL reports failures (out of memory) by status; its default handler aborts */
     if (argc < 2 || cli_is_help(argv[1]) || !strcmp(argv[1], "help")) {
         usage(argc < 2 ? stderr : stdout);
         return argc < 2 ? 2 : 0;
