@@ -1050,25 +1050,25 @@ static void membrane_forces(const st_sim *s, const double *pos, double *f) {
         int c1 = n - c0 < ch ? n : c0 + ch;
         if (!st_any_set(s->attached + c0, c1 - c0)) continue; /* no attached cell in this chunk */
         for (int b0 = c0; b0 < c1; b0 += ST_SCAN_CHUNK) { /* (a test's chunk may be larger) */
-        int idx[ST_SCAN_CHUNK], m = st_list_set(s->attached + b0, s->type + b0, p->alpha_prolif != 0, p->alpha_diff != 0,
-                                                c1 - b0 < ST_SCAN_CHUNK ? c1 - b0 : ST_SCAN_CHUNK, idx);
-        for (int q = 0; q < m; q++) { /* the attached cells with an adhesion */
-            const int i = b0 + idx[q];
-            double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
-            const double *r = pos + 3 * i;
-            if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
-                double v[3], da = st_anchor_vector(s, r, i, v);
-                if (da <= 0 || da >= p->detach) continue;
-                double g = -a * st_adhesion_f(2.0 * da, p->gamma) / da;
-                f[3 * i] += g * v[0];
-                f[3 * i + 1] += g * v[1];
-                f[3 * i + 2] += g * v[2];
-            } else {
-                double z = r[2];
-                if (z <= 0 || z >= p->detach) continue;
-                f[3 * i + 2] += a * st_adhesion_f(2.0 * z, p->gamma);
+            int idx[ST_SCAN_CHUNK], m = st_list_set(s->attached + b0, s->type + b0, p->alpha_prolif != 0, p->alpha_diff != 0,
+                                                    c1 - b0 < ST_SCAN_CHUNK ? c1 - b0 : ST_SCAN_CHUNK, idx);
+            for (int q = 0; q < m; q++) { /* the attached cells with an adhesion */
+                const int i = b0 + idx[q];
+                double a = s->type[i] ? p->alpha_diff : p->alpha_prolif;
+                const double *r = pos + 3 * i;
+                if (p->membrane_mode == ST_MEMBRANE_ANCHOR) {
+                    double v[3], da = st_anchor_vector(s, r, i, v);
+                    if (da <= 0 || da >= p->detach) continue;
+                    double g = -a * st_adhesion_f(2.0 * da, p->gamma) / da;
+                    f[3 * i] += g * v[0];
+                    f[3 * i + 1] += g * v[1];
+                    f[3 * i + 2] += g * v[2];
+                } else {
+                    double z = r[2];
+                    if (z <= 0 || z >= p->detach) continue;
+                    f[3 * i + 2] += a * st_adhesion_f(2.0 * z, p->gamma);
+                }
             }
-        }
         }
     }
 }
