@@ -823,20 +823,22 @@ ST_CLONES static int list_pair_from(const int *restrict sib, int i0, int m, int 
  * memory (appended at the end until the next locality sort): the partners'
  * positions and forces are fetched for the whole chunk before its pairs. */
 static void dividing_pairs(st_sim *s, const double *restrict pos, double *restrict f, pctx *c) {
-    const int n = s->n;
+    const int n = s->n, ch = st_scan_chunk(s);
     int idx[ST_SCAN_CHUNK];
-    for (int c0 = 0; c0 < n; c0 += ST_SCAN_CHUNK) {
-        const int m = n - c0 < ST_SCAN_CHUNK ? n - c0 : ST_SCAN_CHUNK;
-        if (!any_pair_from(s->sib + c0, c0, m)) continue; /* the common case: no pair starts in this chunk */
-        const int k = list_pair_from(s->sib + c0, c0, m, idx);
-        for (int q = 0; q < k; q++) {
-            const int j = s->sib[c0 + idx[q]];
-            __builtin_prefetch(pos + 3 * j);
-            __builtin_prefetch(f + 3 * j, 1);
-        }
-        for (int q = 0; q < k; q++) {
-            const int i = c0 + idx[q];
-            pair(s, pos, f, i, s->sib[i], c, 0);
+    for (int c0 = 0; c0 < n; c0 += ch) {
+        const int c1 = n - c0 < ch ? n : c0 + ch;
+        if (!any_pair_from(s->sib + c0, c0, c1 - c0)) continue; /* the common case: no pair starts in this chunk */
+        for (int b0 = c0; b0 < c1; b0 += ST_SCAN_CHUNK) { /* (a test's chunk may be larger) */
+            const int k = list_pair_from(s->sib + b0, b0, c1 - b0 < ST_SCAN_CHUNK ? c1 - b0 : ST_SCAN_CHUNK, idx);
+            for (int q = 0; q < k; q++) {
+                const int j = s->sib[b0 + idx[q]];
+                __builtin_prefetch(pos + 3 * j);
+                __builtin_prefetch(f + 3 * j, 1);
+            }
+            for (int q = 0; q < k; q++) {
+                const int i = b0 + idx[q];
+                pair(s, pos, f, i, s->sib[i], c, 0);
+            }
         }
     }
 }
