@@ -343,11 +343,21 @@ static int add_extra(st_nlist *nl, long *nx, int u, int v) {
     return 0;
 }
 
-/* Sort row [b0, b1) of a and drop repeats; returns the new end. */
+static int cmp_int(const void *x, const void *y) {
+    int a = *(const int *)x, b = *(const int *)y;
+    return (a > b) - (a < b);
+}
+
+/* Sort row [b0, b1) of a and drop repeats; returns the new end. An insertion
+ * sort, for the rows that come (nearly) sorted; one that has moved entries
+ * more than 8 places each on average (the long rows of a dense tissue not yet
+ * in bin order: 40 % of a 20 000-cell creation, quadratic) is finished by
+ * qsort. The same row either way. */
 static long sort_row(int *a, long b0, long b1) {
     long q0 = b0 + 1;
     while (q0 < b1 && a[q0 - 1] < a[q0]) q0++; /* mostly the whole row (sort.c) */
     if (q0 >= b1) return b1;
+    long budget = 8 * (b1 - b0) + 64;
     for (long q = q0; q < b1; q++) {
         int v = a[q];
         long r = q;
@@ -356,6 +366,11 @@ static long sort_row(int *a, long b0, long b1) {
             r--;
         }
         a[r] = v;
+        budget -= q - r;
+        if (budget < 0) {
+            qsort(a + b0, (size_t)(b1 - b0), sizeof(int), cmp_int);
+            break;
+        }
     }
     long w = b0;
     for (long q = b0; q < b1; q++)

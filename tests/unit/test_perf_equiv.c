@@ -519,9 +519,10 @@ static void check_list_complete(st_sim *s, int fresh, const char *what) {
     CHECK(st_nlist_build(s, s->pos, ST_NL_SKIN) == 0, "%s: list built", what);
     const st_nlist *nl = &s->nl;
     const double w = s->P->width, d = s->P->depth;
-    long missing = 0, need = 0;
+    long missing = 0, need = 0, unsorted = 0;
     int slow = 0, fast = 0;
     for (int i = 0; i < s->n; i++) {
+        for (int q = nl->start[i] + 1; q < nl->stop[i]; q++) unsorted += !(nl->nbr[q - 1] < nl->nbr[q]);
         slow += nl->h[i] < 0.5 * ST_NL_SKIN;
         fast += nl->h[i] > 0.5 * ST_NL_SKIN;
         for (int j = i + 1; j < s->n; j++) {
@@ -543,6 +544,7 @@ static void check_list_complete(st_sim *s, int fresh, const char *what) {
     }
     CHECK(missing == 0 && need > 0, "%s: the list holds all %ld pairs within rc + h_i + h_j (%ld missing; %d slow, "
           "%d fast allowances)", what, need, missing, slow, fast);
+    CHECK(unsorted == 0, "%s: every row strictly ascending (%ld entries out of order or repeated)", what, unsorted);
 }
 
 /* Pairs just inside the list's radius (rc + skin less 1e-7 CD, fresh list),
@@ -1014,6 +1016,15 @@ int main(void) {
         check_list_complete(s, 1, "dense random packing, fresh");
         CHECK(s->clamps > 0 || s->zero_dist > 0, "dense packing: the near-coincident cells hit the guards (clamps %ld, d=0 %ld)",
               s->clamps, s->zero_dist);
+        st_sim_free(s);
+    }
+    /* Far denser, in random order (~16 cells per CD^3, rows of ~150 cells
+     * in no order: the list's sort goes past its insertion sort's budget). */
+    s = dense_packing(3500, 6.0, 6.0, 4242);
+    CHECK(s != NULL, "very dense packing built");
+    if (s) {
+        check_equivalence(s, "very dense random packing");
+        check_list_complete(s, 1, "very dense random packing, fresh");
         st_sim_free(s);
     }
     /* A small periodic box (nbx = 1..2: every bin its own neighbour). */
