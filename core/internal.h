@@ -433,6 +433,13 @@ int st_nlist_update(st_sim *s, const double *pos);
 void st_nlist_free(st_nlist *nl);
 int st_nlist_reserve(st_nlist *nl, int n);
 int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, double rl);
+/* The density guard (docs/scenes.md): the other cells within a cell's 27
+ * bins of the list's width rc + skin, halved, averaged over the cells (the
+ * bins are those of the last st_nlist_bins); *densest: the cell count of the
+ * fullest bin. The filled tissue (10 x 10 or 100 x 100 CD) reads 186-215. */
+double st_nlist_near_estimate(const st_nlist *nl, int n, int *densest);
+#define ST_NL_MAX_NEAR 2048 /* beyond it a scene's cells are refused and a build takes the plain cell list */
+st_status st_cells_density_check(st_sim *s, st_error *err);
 
 /* sort.c: re-order the cells by bin (locality); every per-cell array and the
  * sibling links follow. Called by st_sim_step_one at fixed step counts. */

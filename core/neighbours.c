@@ -457,6 +457,56 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     return 0;
 }
 
+double st_nlist_near_estimate(const st_nlist *nl, int n, int *densest) {
+    const int *bs = nl->bin_start;
+    int nb[27], top = 0;
+    double e = 0;
+    for (int bz = 0; bz < nl->nbz; bz++)
+        for (int by = 0; by < nl->nby; by++)
+            for (int bx = 0; bx < nl->nbx; bx++) {
+                int b = bin_index(nl, bx, by, bz), c = bs[b + 1] - bs[b];
+                if (!c) continue;
+                top = c > top ? c : top;
+                int m = around(nl, bx, by, bz, 1, nb);
+                long near = 0;
+                for (int q = 0; q < m; q++) near += bs[nb[q] + 1] - bs[nb[q]];
+                e += (double)c * (double)(near - 1);
+            }
+    if (densest) *densest = top;
+    return n > 0 ? 0.5 * e / n : 0;
+}
+
+/* The build's guard: the estimate only where the fullest bin allows it to
+ * pass the bound (no cell has more than 27 bins' worth of others). */
+static int too_dense(const st_nlist *nl, int n) {
+    const int *bs = nl->bin_start;
+    long nb = (long)nl->nbx * nl->nby * nl->nbz;
+    int top = 0;
+    for (long b = 0; b < nb; b++) top = bs[b + 1] - bs[b] > top ? bs[b + 1] - bs[b] : top;
+    return 0.5 * (27.0 * top - 1) > ST_NL_MAX_NEAR && st_nlist_near_estimate(nl, n, NULL) > ST_NL_MAX_NEAR;
+}
+
+/* A scene's (or a snapshot's) cells packed so densely that the list would
+ * hold thousands of candidates per cell (cells of 1 CD repel: a tissue
+ * never gets there) are refused before any pair is visited: such a list
+ * takes gigabytes and minutes (100 000 cells in a 10 x 10 x 1 CD slab:
+ * 3.2 GB and 2 minutes to its first step). */
+st_status st_cells_density_check(st_sim *s, st_error *err) {
+    const st_params *p = s->P;
+    if (!(p->has_repulsion || p->has_adhesion) || s->n < 2) return ST_OK;
+    double rl = s->rc + (s->nl.skin_set > 0 ? s->nl.skin_set : ST_NL_SKIN);
+    if (st_nlist_reserve(&s->nl, s->n) || st_nlist_bins(&s->nl, p, s->pos, s->n, rl))
+        return st_error_set(err, ST_ERR_NOMEM, "cells", "out of memory");
+    int top = 0;
+    double e = st_nlist_near_estimate(&s->nl, s->n, &top);
+    if (e <= ST_NL_MAX_NEAR) return ST_OK;
+    double vol = (p->width / s->nl.nbx) * (p->depth / s->nl.nby) * rl;
+    return st_error_set(err, ST_ERR_INVALID, "cells",
+                        "the cells are packed far too densely for cells 1 CD across: on average %.0f other cells "
+                        "within reach of each (at most %d; a tissue of touching cells has ~200), up to %d cells "
+                        "in one %.3g CD^3 bin", e, ST_NL_MAX_NEAR, top, vol);
+}
+
 int st_nlist_reserve(st_nlist *nl, int n) {
     if (n + 1 <= nl->cap) return 0;
     int cap = (int)st_next_cap(nl->cap, n + 1, 64);
@@ -727,6 +777,7 @@ int st_nlist_build(st_sim *s, const double *pos, double skin) {
     double hfast = ST_NL_HFAST > 0.5 * skin ? ST_NL_HFAST : 0.5 * skin;
     double hslow = ST_NL_HSLOW < 0.5 * skin ? ST_NL_HSLOW : 0.5 * skin;
     if (st_nlist_reserve(nl, n) || st_nlist_bins(nl, p, pos, n, rl)) return -1;
+    if (too_dense(nl, n)) return -1; /* the plain cell list (st_rhs) */
     const int *bs = nl->bin_start, *bc = nl->bin_cells;
     double *h = nl->h;
     /* Allowances: hfast for the cells of a dividing pair and for cells that

@@ -249,7 +249,7 @@ st_sim *st_sim_new(json_t *scene, long long seed, st_error *err) {
     if (st_sim_configure_(s, scene, seed, err)) goto fail;
     set_phase(s, 0);
     gsl_rng_set(s->rng, (unsigned long)s->seed);
-    if (st_cells_init(s, json_object_get(s->scene, "cells"), err)) goto fail;
+    if (st_cells_init(s, json_object_get(s->scene, "cells"), err) || st_cells_density_check(s, err)) goto fail;
     if (st_stats_init(s)) {
         st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
         goto fail;

@@ -307,6 +307,7 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
             bad(err, "cells.sibling_index", "links are not mutual");
             goto fail;
         }
+    if (st_cells_density_check(s, err)) goto fail;
     s->t = jget(json_object_get(snap, "t"));
     s->steps = (long)json_integer_value(json_object_get(snap, "steps"));
     s->t_dt0 = jget(json_object_get(snap, "t_dt0"));

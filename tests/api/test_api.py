@@ -435,6 +435,18 @@ class TestErrors(Base):
         self.assertApiError(400, "bad_field", "start", self.c.create_job, SCENE, start="yes")
         self.raw_error("POST", "/jobs", '{"scene": null}', 400, "bad_field", "scene")
 
+    def test_absurdly_dense_cells(self):
+        # 20 000 cells in a 10 x 10 x 0.05 CD slab: refused before any pair is visited (the list would take
+        # ~4 s and hundreds of MB); nothing is created.
+        before = len(self.c.jobs())
+        scene = {"domain": {"width": 10, "depth": 10},
+                 "forces": {"repulsion": {"k": 15}, "adhesion": {"alpha": 0.02, "gamma": 7}},
+                 "integrator": {"dt": 0.0001}, "limits": {"max_cells": 20000},
+                 "cells": {"grid": {"nx": 100, "ny": 100, "nz": 2, "dz": 0.05}}}
+        doc = self.raw_error("POST", "/jobs", json.dumps({"scene": scene}), 400, "invalid_scene", "cells")
+        self.assertIn("densely", doc["error"]["message"])
+        self.assertEqual(len(self.c.jobs()), before)
+
     def test_unknown_field(self):
         self.raw_error("POST", "/jobs", '{"scene": "paper-fill", "bogus": 1}', 400, "bad_field", "bogus")
         j = self.job()

@@ -1001,8 +1001,33 @@ static void check_excess_paths(st_sim *s, const char *what) {
     for (int p = 0; p < 2; p++) free(sl[p]), free(nr[p]);
 }
 
+/* The build's density guard: 5 000 cells moved into a 1.5 CD cube (a list of ~2 500 candidates per cell, over
+ * ST_NL_MAX_NEAR) get no list; st_rhs takes the plain cell list, whose forces are the reference's. */
+static void check_dense_fallback(void) {
+    st_sim *s = dense_packing(5000, 10.0, 12.0, 99);
+    CHECK(s != NULL, "5 000 cells in 10 x 10 x 12 CD built");
+    if (!s) return;
+    unsigned long long st = 7;
+    for (int i = 0; i < 3 * s->n; i++) s->pos[i] = 4.0 + 1.5 * urand(&st);
+    int n = s->n;
+    double *F = malloc(sizeof(double) * 3 * (size_t)n), *R = malloc(sizeof(double) * 3 * (size_t)n),
+           *M = malloc(sizeof(double) * (size_t)n);
+    force_rebuild(s);
+    opt_pairs(s, s->pos, F);
+    CHECK(s->nl.n != s->n, "5 000 cells in a 1.5 CD cube: no list is built (the plain cell list instead)");
+    ref_pairs(s, s->pos, R, M);
+    double err = rel_err(s, F, R, M);
+    CHECK(err <= 1e-12 && s->npairs > 1000L * n, "5 000 cells in a 1.5 CD cube: %ld pairs, the reference's forces (%.3g)",
+          s->npairs, err);
+    free(F);
+    free(R);
+    free(M);
+    st_sim_free(s);
+}
+
 int main(void) {
     check_exp_log();
+    check_dense_fallback();
     check_law_cache();
     check_law_table();
     check_min_image();

@@ -254,6 +254,49 @@ static void test_cells(void) {
     reject_text("grid not an object", LIST_SCENE("{'grid': 3}"), "cells.grid");
     reject_text("list over max_cells",
                 "{'limits': {'max_cells': 1}, 'cells': {'list': [{'x': 1, 'y': 1, 'z': 0}, {'x': 2, 'y': 1, 'z': 0}]}}", "cells.list");
+    /* The density guard (ST_NL_MAX_NEAR): 14 400 cells in a 6 x 6 x 0.15 CD slab are refused before any pair
+     * is visited (the list would hold ~7 000 candidates per cell); 432 cells in 6 x 6 x 2.4 CD (five times the
+     * filled tissue's density) are not, with or without pair forces. */
+#define DENSE_SCENE(forces, nz, dz)                                                                                    \
+    "{'domain': {'width': 6, 'depth': 6}, " forces "'integrator': {'dt': 0.0001}, 'limits': {'max_cells': 20000}, "    \
+    "'cells': {'grid': {'nx': " nz ", 'ny': " nz ", 'nz': 4, 'dz': " dz "}}}"
+    reject_text("cells packed 100 times denser than a tissue",
+                DENSE_SCENE("'forces': {'repulsion': {'k': 15}, 'adhesion': {'alpha': 0.02, 'gamma': 7}}, ", "60", "0.05"),
+                "cells");
+    reject_text("cells packed 100 times denser, repulsion alone", DENSE_SCENE("'forces': {'repulsion': {'k': 15}}, ", "60", "0.05"),
+                "cells");
+    {
+        st_error ed = {0};
+        st_sim *sd = build(DENSE_SCENE("", "60", "0.05"), &ed);
+        CHECK(sd != NULL, "the same cells without pair forces are accepted (no list to build: %s)", ed.message);
+        st_sim_free(sd);
+        memset(&ed, 0, sizeof ed);
+        sd = build(DENSE_SCENE("'forces': {'repulsion': {'k': 15}, 'adhesion': {'alpha': 0.02, 'gamma': 7}}, ", "12", "0.8"), &ed);
+        CHECK(sd != NULL && sd->n == 576, "576 cells in 6 x 6 x 2.4 CD (five times a tissue's density) are accepted (%s)",
+              ed.message);
+        st_sim_free(sd);
+        memset(&ed, 0, sizeof ed);
+        sd = build("{'domain': {'width': 40, 'depth': 40}, 'forces': {'repulsion': {'k': 15}, 'adhesion': {'alpha': 0.02, "
+                   "'gamma': 7}}, 'integrator': {'dt': 0.001}, 'cells': {'grid': {'nx': 40, 'ny': 40, 'nz': 3, 'dz': 0.8}}}",
+                   &ed);
+        CHECK(sd != NULL && sd->n == 4800, "4 800 cells 1 x 1 x 0.8 CD apart are accepted (%s)", ed.message);
+        if (sd) { /* a snapshot of them all collapsed into a 0.1 CD cube is refused as its scene would be */
+            json_t *snap = st_sim_snapshot(sd), *c = json_object_get(snap, "cells");
+            for (const char *const *ax = (const char *const[]){"x", "y", "z", NULL}; *ax; ax++) {
+                json_t *col = json_object_get(c, *ax);
+                for (size_t k = 0; k < json_array_size(col); k++)
+                    json_array_set_new(col, k, json_real(1.0 + 0.1 * (double)(k % 97) / 97.0));
+            }
+            memset(&ed, 0, sizeof ed);
+            st_sim *r = st_sim_from_snapshot(snap, NULL, &ed);
+            CHECK(!r && ed.code == ST_ERR_INVALID && !strcmp(ed.field, "cells") && strstr(ed.message, "densely"),
+                  "a snapshot of 4 800 cells in a 0.1 CD cube is refused naming 'cells' (got '%s': %s)", ed.field, ed.message);
+            st_sim_free(r);
+            json_decref(snap);
+        }
+        st_sim_free(sd);
+    }
+#undef DENSE_SCENE
     /* Valid lists: a well-formed pair; ids given for some cells only. */
     st_error e = {0};
     st_sim *s = build(LIST_SCENE("{'list': [{'x': 1, 'y': 1, 'z': 0, 'id': 1, 'sibling': 2, 'age': 0.5},"
