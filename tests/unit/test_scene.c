@@ -255,8 +255,8 @@ static void test_cells(void) {
     reject_text("list over max_cells",
                 "{'limits': {'max_cells': 1}, 'cells': {'list': [{'x': 1, 'y': 1, 'z': 0}, {'x': 2, 'y': 1, 'z': 0}]}}", "cells.list");
     /* The density guard (ST_NL_MAX_NEAR): 14 400 cells in a 6 x 6 x 0.15 CD slab are refused before any pair
-     * is visited (the list would hold ~7 000 candidates per cell); 432 cells in 6 x 6 x 2.4 CD (five times the
-     * filled tissue's density) are not, with or without pair forces. */
+     * is visited (the estimate: ~7 000 others per cell); the same cells without pair forces are not, nor 576
+     * cells 0.5 x 0.5 x 0.8 CD apart (3.7 times the filled tissue's density; its estimate reads 252). */
 #define DENSE_SCENE(forces, nz, dz)                                                                                    \
     "{'domain': {'width': 6, 'depth': 6}, " forces "'integrator': {'dt': 0.0001}, 'limits': {'max_cells': 20000}, "    \
     "'cells': {'grid': {'nx': " nz ", 'ny': " nz ", 'nz': 4, 'dz': " dz "}}}"
@@ -272,7 +272,7 @@ static void test_cells(void) {
         st_sim_free(sd);
         memset(&ed, 0, sizeof ed);
         sd = build(DENSE_SCENE("'forces': {'repulsion': {'k': 15}, 'adhesion': {'alpha': 0.02, 'gamma': 7}}, ", "12", "0.8"), &ed);
-        CHECK(sd != NULL && sd->n == 576, "576 cells in 6 x 6 x 2.4 CD (five times a tissue's density) are accepted (%s)",
+        CHECK(sd != NULL && sd->n == 576, "576 cells 0.5 x 0.5 x 0.8 CD apart are accepted (%s)",
               ed.message);
         st_sim_free(sd);
         memset(&ed, 0, sizeof ed);
