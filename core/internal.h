@@ -305,6 +305,7 @@ static inline double st_law_eval(const st_law_table *t, double d2) {
 struct st_sim {
     json_t *scene;           /* Effective scene (owned). */
     long long seed;
+    int cells_cap;           /* the host's bound on limits.max_cells (st_sim_new_capped), 0: none */
     int nphases, phase;
     st_phase *phases;
     const st_params *P;      /* == &phases[phase].p */
@@ -400,6 +401,9 @@ void st_params_defaults(st_params *p);
 st_status st_params_parse(json_t *scene, st_params *p, const char *prefix, st_error *err);
 /* Build the phases of a scene: *phases (malloc'ed) and *n. */
 st_status st_phases_build(json_t *scene, st_phase **phases, int *n, st_error *err);
+/* sim.c: the host's bound (cap > 0) on the phases' limits.max_cells: one the scene names above it is refused,
+ * the default above it lowered to it. */
+st_status st_phases_cap_cells(const json_t *scene, st_phase *ph, int n, int cap, st_error *err);
 
 /* cells.c */
 st_status st_cells_reserve(st_sim *s, int cap);

@@ -217,6 +217,36 @@ void st_sim_free(st_sim *s) {
     free(s);
 }
 
+/* Where phase q's limits.max_cells comes from, into f: the last phase up to
+ * q whose set names it, else the scene's top level; 0 if neither does (the
+ * default). */
+static int names_max_cells(const json_t *scene, int q, char *f, size_t fcap) {
+    const json_t *phases = json_object_get(scene, "phases");
+    for (int k = q < (int)json_array_size(phases) ? q : (int)json_array_size(phases) - 1; k >= 0; k--) {
+        const json_t *set = json_object_get(json_array_get(phases, (size_t)k), "set");
+        if (json_object_get(set, "limits.max_cells") || json_object_get(json_object_get(set, "limits"), "max_cells")) {
+            snprintf(f, fcap, "phases[%d].set.limits.max_cells", k);
+            return 1;
+        }
+    }
+    snprintf(f, fcap, "limits.max_cells");
+    return json_object_get(json_object_get(scene, "limits"), "max_cells") != NULL;
+}
+
+st_status st_phases_cap_cells(const json_t *scene, st_phase *ph, int n, int cap, st_error *err) {
+    if (cap <= 0) return ST_OK;
+    for (int q = 0; q < n; q++) {
+        if (ph[q].p.max_cells <= cap) continue;
+        char f[96];
+        if (names_max_cells(scene, q, f, sizeof f))
+            return st_error_set(err, ST_ERR_INVALID, f,
+                                "'%s' = %d is over this host's bound of %d cells per simulation (stratumd --max-cells)",
+                                f, ph[q].p.max_cells, cap);
+        ph[q].p.max_cells = cap; /* the default: lowered to the bound */
+    }
+    return ST_OK;
+}
+
 /* Scene + seed -> s->scene, s->phases. */
 st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *err) {
     if (!json_is_object(scene)) return st_error_set(err, ST_ERR_INVALID, "scene", "the scene must be a JSON object");
@@ -226,7 +256,9 @@ st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *
     st_phase *ph = NULL;
     int n = 0;
     st_status rc = st_phases_build(sc, &ph, &n, err);
+    if (!rc) rc = st_phases_cap_cells(sc, ph, n, s->cells_cap, err);
     if (rc) {
+        free(ph);
         json_decref(sc);
         return rc;
     }
@@ -240,12 +272,15 @@ st_status st_sim_configure_(st_sim *s, json_t *scene, long long seed, st_error *
     return ST_OK;
 }
 
-st_sim *st_sim_new(json_t *scene, long long seed, st_error *err) {
+st_sim *st_sim_new(json_t *scene, long long seed, st_error *err) { return st_sim_new_capped(scene, seed, 0, err); }
+
+st_sim *st_sim_new_capped(json_t *scene, long long seed, int max_cells, st_error *err) {
     st_sim *s = sim_alloc();
     if (!s) {
         st_error_set(err, ST_ERR_NOMEM, "", "out of memory");
         return NULL;
     }
+    s->cells_cap = max_cells > 0 ? max_cells : 0;
     if (st_sim_configure_(s, scene, seed, err)) goto fail;
     set_phase(s, 0);
     gsl_rng_set(s->rng, (unsigned long)s->seed);
@@ -378,9 +413,11 @@ static st_status check_max_cells(st_sim *s, st_error *err) {
     }
     if (!ready || after + ready <= p->max_cells) return ST_OK;
     return st_error_set(err, ST_ERR_MAX_CELLS, "limits.max_cells",
-                        "at t = %.6g h (step %ld), %ld divisions would take %ld cells past limits.max_cells = %d; "
+                        "at t = %.6g h (step %ld), %ld divisions would take %ld cells past limits.max_cells = %d%s; "
                         "the state is kept as it was before this step",
-                        s->t, s->steps, ready, after, p->max_cells);
+                        s->t, s->steps, ready, after, p->max_cells,
+                        s->cells_cap > 0 && p->max_cells == s->cells_cap ? " (this host's bound: stratumd --max-cells)"
+                                                                         : "");
 }
 
 static st_status divide(st_sim *s, st_error *err) {
@@ -785,7 +822,9 @@ st_status st_sim_set(st_sim *s, json_t *overrides, st_error *err) {
     st_phase *ph = NULL;
     int n = 0;
     st_status rc = st_phases_build(sc, &ph, &n, err);
+    if (!rc) rc = st_phases_cap_cells(sc, ph, n, s->cells_cap, err);
     if (rc) {
+        free(ph);
         json_decref(sc);
         return rc;
     }

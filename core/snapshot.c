@@ -173,6 +173,10 @@ static st_status read_darray(json_t *o, const char *key, double *dst, int n, int
 }
 
 st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
+    return st_sim_from_snapshot_capped(snap, overrides, 0, err);
+}
+
+st_sim *st_sim_from_snapshot_capped(json_t *snap, json_t *overrides, int max_cells, st_error *err) {
     if (!json_is_object(snap)) {
         st_error_set(err, ST_ERR_INVALID, "snapshot", "the snapshot must be a JSON object");
         return NULL;
@@ -475,6 +479,17 @@ st_sim *st_sim_from_snapshot(json_t *snap, json_t *overrides, st_error *err) {
     s->next_sample = jget(json_object_get(stats, "next_sample"));
     if (!isfinite(s->next_sample)) s->next_sample = s->t;
     if (overrides && st_sim_set(s, overrides, err)) goto fail;
+    if (max_cells > 0) { /* after the overrides, which may bring limits.max_cells within the bound */
+        s->cells_cap = max_cells;
+        if (st_phases_cap_cells(s->scene, s->phases, s->nphases, max_cells, err)) goto fail;
+        if (s->n > max_cells) {
+            st_error_set(err, ST_ERR_INVALID, "cells",
+                         "the snapshot holds %d cells, over this host's bound of %d cells per simulation "
+                         "(stratumd --max-cells)",
+                         s->n, max_cells);
+            goto fail;
+        }
+    }
     return s;
 fail:
     json_decref(scene_own); /* (NULL once configured) */

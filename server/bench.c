@@ -76,7 +76,9 @@ void sd_h_bench_create(sd_req *r) {
     if (scene) {
         st_error err = {0};
         resolved = st_scene_resolve(scene, &err);
-        if (!resolved || st_scene_validate(resolved, &err)) {
+        st_sim *v = resolved ? st_sim_new_capped(resolved, -1, sd_cfg.max_cells, &err) : NULL; /* (validated) */
+        st_sim_free(v);
+        if (!v) {
             json_decref(resolved);
             json_decref(opts);
             sd_reply_core_error(r, &err);

@@ -41,7 +41,7 @@ static st_sim *sd_sim_from_scene(sd_req *r, json_t *scene_arg, json_t *set, json
         }
     }
     long long seed = seed_v ? (long long)json_integer_value(seed_v) : -1;
-    st_sim *sim = st_sim_new(scene, seed, &err);
+    st_sim *sim = st_sim_new_capped(scene, seed, sd_cfg.max_cells, &err);
     const char *name = json_string_value(json_object_get(scene, "name"));
     snprintf(origin, ocap, "scene %s", json_is_string(scene_arg) ? json_string_value(scene_arg)
                                        : name                    ? name
@@ -70,7 +70,7 @@ static st_sim *sd_sim_from_snapshot(sd_req *r, json_t *from, json_t *set, char *
     }
     st_error err;
     memset(&err, 0, sizeof err);
-    st_sim *sim = st_sim_from_snapshot(doc, set, &err);
+    st_sim *sim = st_sim_from_snapshot_capped(doc, set, sd_cfg.max_cells, &err);
     json_decref(doc);
     if (!sim) {
         if (err.code == ST_OK) st_error_set(&err, ST_ERR_INVALID, "from_snapshot", "not a restorable snapshot");

@@ -18,6 +18,18 @@ void sd_h_params(sd_req *r) {
         sd_reply_error(r, "no_memory", NULL, "the core returned no parameter table");
         return;
     }
+    /* This daemon's bound (--max-cells) on limits.max_cells, as the range a job gets here. */
+    size_t i;
+    json_t *d;
+    json_array_foreach(p, i, d) {
+        if (strcmp(json_string_value(json_object_get(d, "path")) ? json_string_value(json_object_get(d, "path")) : "",
+                   "limits.max_cells"))
+            continue;
+        if (json_number_value(json_object_get(d, "max")) > sd_cfg.max_cells)
+            json_object_set_new(d, "max", json_real(sd_cfg.max_cells));
+        if (json_number_value(json_object_get(d, "default")) > sd_cfg.max_cells)
+            json_object_set_new(d, "default", json_real(sd_cfg.max_cells));
+    }
     sd_reply_json(r, 200, json_is_object(p) ? p : json_pack("{s:o}", "params", p));
 }
 

@@ -32,6 +32,9 @@ static void sd_usage(FILE *f) {
             "  --token-file FILE    the same, the token read from the first line of FILE (keeps it\n"
             "                       out of the process list)\n"
             "  --max-jobs N         jobs alive at once; more get 429 too_many_jobs (default 32)\n"
+            "  --max-cells N        cells per job at most: a scene naming limits.max_cells above it is\n"
+            "                       refused, its default (100000) is lowered to it (default 1000000,\n"
+            "                       ~0.7 GB a job at 700 B per cell)\n"
             "  --max-snapshots N    snapshots stored at once; more get 429 too_many_snapshots (default 256)\n"
             "  --max-snapshot-bytes BYTES  their total size (default 4294967296)\n"
             "  --web DIR            dashboard files served at / (default ./web)\n"
@@ -100,7 +103,7 @@ static void sd_start_demo(const char *scene_name) {
     json_t *name = json_string(scene_name);
     json_t *scene = st_scene_resolve(name, &err);
     json_decref(name);
-    st_sim *sim = scene ? st_sim_new(scene, 1, &err) : NULL;
+    st_sim *sim = scene ? st_sim_new_capped(scene, 1, sd_cfg.max_cells, &err) : NULL;
     json_decref(scene);
     if (!sim) {
         fprintf(stderr, "stratumd: --demo %s: %s\n", scene_name, err.message);
@@ -154,6 +157,7 @@ int main(int argc, char **argv) {
     snprintf(sd_cfg.bind, sizeof sd_cfg.bind, "127.0.0.1");
     sd_cfg.port = 8750;
     sd_cfg.max_jobs = 32;
+    sd_cfg.max_cells = 1000000;
     sd_cfg.max_snaps = 256;
     sd_cfg.max_snap_bytes = (size_t)4 << 30;
     sd_cfg.max_body = 16u << 20;
@@ -163,7 +167,7 @@ int main(int argc, char **argv) {
     const char *web = NULL, *demo = NULL;
     static char token_buf[512];
 
-    enum { O_BIND = 1, O_PORT, O_STATE, O_TOKEN, O_TOKENFILE, O_MAXJOBS, O_MAXSNAPS, O_MAXSNAPB, O_WEB, O_MAXBODY, O_MAXCONN, O_TIMEOUT, O_HDRTIMEOUT, O_CORS,
+    enum { O_BIND = 1, O_PORT, O_STATE, O_TOKEN, O_TOKENFILE, O_MAXJOBS, O_MAXCELLS, O_MAXSNAPS, O_MAXSNAPB, O_WEB, O_MAXBODY, O_MAXCONN, O_TIMEOUT, O_HDRTIMEOUT, O_CORS,
            O_DEMO, O_VERBOSE, O_VERSION, O_HELP };
     static const struct option opts[] = {
         {"bind", required_argument, NULL, O_BIND},
@@ -172,6 +176,7 @@ int main(int argc, char **argv) {
         {"token", required_argument, NULL, O_TOKEN},
         {"token-file", required_argument, NULL, O_TOKENFILE},
         {"max-jobs", required_argument, NULL, O_MAXJOBS},
+        {"max-cells", required_argument, NULL, O_MAXCELLS},
         {"max-snapshots", required_argument, NULL, O_MAXSNAPS},
         {"max-snapshot-bytes", required_argument, NULL, O_MAXSNAPB},
         {"web", required_argument, NULL, O_WEB},
@@ -222,6 +227,7 @@ int main(int argc, char **argv) {
             break;
         }
         case O_MAXJOBS: sd_cfg.max_jobs = (int)sd_arg_num("--max-jobs", optarg, 1, 100000); break;
+        case O_MAXCELLS: sd_cfg.max_cells = (int)sd_arg_num("--max-cells", optarg, 1, 50000000); break;
         case O_MAXSNAPS: sd_cfg.max_snaps = (int)sd_arg_num("--max-snapshots", optarg, 1, 1000000); break;
         case O_MAXSNAPB:
             sd_cfg.max_snap_bytes = (size_t)sd_arg_num("--max-snapshot-bytes", optarg, 1024, 1ll << 50);
@@ -266,9 +272,9 @@ int main(int argc, char **argv) {
     else if (strcmp(sd_cfg.bind, "::") == 0) snprintf(host, sizeof host, "[::1]");
     else if (strchr(sd_cfg.bind, ':')) snprintf(host, sizeof host, "[%s]", sd_cfg.bind);
     else snprintf(host, sizeof host, "%s", sd_cfg.bind);
-    printf("stratumd %s listening on http://%s:%d/ (web: %s; state-dir: %s; token: %s; max jobs: %d)\n", ST_VERSION,
-           host, port, sd_cfg.have_web ? sd_cfg.web_dir : "none", sd_cfg.state_dir ? sd_cfg.state_dir : "none",
-           sd_cfg.token ? "required" : "none", sd_cfg.max_jobs);
+    printf("stratumd %s listening on http://%s:%d/ (web: %s; state-dir: %s; token: %s; max jobs: %d; max cells a job: %d)\n",
+           ST_VERSION, host, port, sd_cfg.have_web ? sd_cfg.web_dir : "none", sd_cfg.state_dir ? sd_cfg.state_dir : "none",
+           sd_cfg.token ? "required" : "none", sd_cfg.max_jobs, sd_cfg.max_cells);
     if (!sd_cfg.token && strcmp(sd_cfg.bind, "127.0.0.1") != 0 && strcmp(sd_cfg.bind, "::1") != 0 &&
         strcmp(sd_cfg.bind, "localhost") != 0)
         fprintf(stderr, "stratumd: warning: listening on %s without --token: anyone who can reach it can run jobs\n",

@@ -26,6 +26,7 @@ typedef struct sd_config {
     const char *state_dir;    /* Snapshots are written here as SID.json. Default: none. */
     const char *token;        /* Bearer token required on every API route but GET /health. */
     int max_jobs;             /* Jobs alive at once. Default: 32. */
+    int max_cells;            /* Cells per job at most (its limits.max_cells; st_sim_new_capped). Default: 1 000 000. */
     int max_snaps;            /* Snapshots stored at once (POST /jobs/{id}/snapshot). Default: 256. */
     size_t max_snap_bytes;    /* Their total size, bytes. Default: 4 GiB. */
     char web_dir[4096];       /* Static files (the dashboard), realpath. Default: ./web. */

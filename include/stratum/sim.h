@@ -87,6 +87,14 @@ st_sim *st_sim_new(json_t *scene, long long seed, st_error *err);
  * {"path": value} applied to the snapshot's scene parameters (the fork case);
  * the cells, time, RNG and statistics are kept. */
 st_sim *st_sim_from_snapshot(json_t *snapshot, json_t *overrides, st_error *err);
+/* The same, for a host that bounds every simulation's cells (stratumd
+ * --max-cells; max_cells <= 0: no bound beyond limits.max_cells' range).
+ * A scene or a later st_sim_set that names limits.max_cells above it is
+ * refused naming that field, before anything is allocated for the cells;
+ * where the scene leaves it to its default (100 000) it becomes the bound. A
+ * snapshot holding more cells than the bound is refused naming "cells". */
+st_sim *st_sim_new_capped(json_t *scene, long long seed, int max_cells, st_error *err);
+st_sim *st_sim_from_snapshot_capped(json_t *snapshot, json_t *overrides, int max_cells, st_error *err);
 /* Free everything. NULL is fine. */
 void st_sim_free(st_sim *sim);
 

@@ -675,7 +675,7 @@ class TestLimits(unittest.TestCase):
         os.symlink("/", os.path.join(w, "root"))
         os.symlink(os.path.join(w, "sub", "a.js"), os.path.join(w, "inside.js"))
         cls.d = Daemon("--max-jobs", "2", "--max-body", "4096", "--cors", "http://example.test", "--timeout", "1",
-                       web=w)
+                       "--max-cells", "30000", web=w)
 
     @classmethod
     def tearDownClass(cls):
@@ -715,6 +715,30 @@ class TestLimits(unittest.TestCase):
             self.assertEqual(r["state"], "paused")
         finally:
             c.delete(j["id"])
+
+    def test_max_cells(self):
+        # --max-cells 30000: the presets' limits.max_cells (20 000) fit; a scene, a creation's set or a live set
+        # naming more is refused naming the field (nothing created or changed); a grid of more cells than the
+        # bound is refused naming it; GET /params gives the bound as the range.
+        c = self.d.client
+        for body, field in (({"scene": "paper-fill", "set": {"limits.max_cells": 30001}}, "limits.max_cells"),
+                            ({"scene": "paper-fill", "set": {"cells.grid.nx": 200, "cells.grid.ny": 200,
+                                                             "limits.max_cells": 30000}}, "cells.grid")):
+            st, _, data = self.d.raw("POST", "/jobs", json.dumps(body), {"Content-Type": "application/json"})
+            doc = json.loads(data)
+            self.assertEqual((st, doc["error"]["field"]), (400, field), data)
+            self.assertIn("--max-cells", doc["error"]["message"])
+        self.assertEqual(c.jobs(), [])
+        j = c.create_job("paper-fill", set={"limits.max_cells": 30000})
+        try:
+            with self.assertRaises(StratumError) as cm:
+                c.set(j["id"], {"limits.max_cells": 40000})
+            self.assertEqual((cm.exception.status, cm.exception.field), (400, "limits.max_cells"))
+            c.set(j["id"], {"limits.max_cells": 25000})
+        finally:
+            c.delete(j["id"])
+        row = [p for p in c.params()["params"] if p["path"] == "limits.max_cells"][0]
+        self.assertEqual(row["max"], 30000)
 
     def test_max_jobs_429(self):
         c = self.d.client

@@ -752,6 +752,99 @@ static void test_units(void) {
     json_decref(sc);
 }
 
+/* A host's bound on the cells (st_sim_new_capped, st_sim_from_snapshot_capped: stratumd --max-cells). */
+static void test_cells_cap(void) {
+    const char *G = "{'domain': {'width': 30, 'depth': 30}, 'integrator': {'dt': 0.01}, 'cycle': {}, "
+                    "'forces': {'repulsion': {'k': 15}}, 'cells': {'grid': {'nx': %d, 'ny': %d}}%s}";
+    char buf[1024];
+    st_error e = {0};
+    /* The default (100 000) becomes the bound; the same scene uncapped keeps it. */
+    snprintf(buf, sizeof buf, G, 20, 20, ", 'phases': [{'hours': 1}, {'hours': 1, 'set': {'pin_prolif': true}}]");
+    json_t *sc = sq(buf);
+    st_sim *s = st_sim_new_capped(sc, -1, 500, &e);
+    CHECK(s && s->phases[0].p.max_cells == 500 && s->phases[1].p.max_cells == 500,
+          "cap 500: the default limits.max_cells of both phases lowered to it (%s)", e.message);
+    if (s) { /* a live set above the bound is refused and changes nothing; within it, taken */
+        json_t *o = sq("{'limits.max_cells': 501}");
+        memset(&e, 0, sizeof e);
+        CHECK(st_sim_set(s, o, &e) == ST_ERR_INVALID && !strcmp(e.field, "limits.max_cells") &&
+                  strstr(e.message, "--max-cells") && s->P->max_cells == 500,
+              "cap 500: a live limits.max_cells = 501 is refused naming it, nothing changed (got '%s': %s)", e.field,
+              e.message);
+        json_decref(o);
+        o = sq("{'limits.max_cells': 450}");
+        memset(&e, 0, sizeof e);
+        CHECK(st_sim_set(s, o, &e) == ST_OK && s->P->max_cells == 450, "cap 500: a live limits.max_cells = 450 is taken");
+        json_decref(o);
+    }
+    st_sim_free(s);
+    memset(&e, 0, sizeof e);
+    s = st_sim_new(sc, -1, &e);
+    CHECK(s && s->P->max_cells == 100000, "uncapped: the default limits.max_cells stays 100 000");
+    st_sim_free(s);
+    json_decref(sc);
+    /* Named above the bound: at the top level, or in a phase's set (named as the phase wrote it). */
+    snprintf(buf, sizeof buf, G, 20, 20, ", 'limits': {'max_cells': 501}");
+    sc = sq(buf);
+    memset(&e, 0, sizeof e);
+    s = st_sim_new_capped(sc, -1, 500, &e);
+    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, "limits.max_cells"),
+          "cap 500: limits.max_cells = 501 refused naming it (got '%s': %s)", e.field, e.message);
+    st_sim_free(s);
+    json_decref(sc);
+    snprintf(buf, sizeof buf, G, 20, 20,
+             ", 'limits': {'max_cells': 400}, 'phases': [{'hours': 1}, {'hours': 1, 'set': {'limits.max_cells': 900}}]");
+    sc = sq(buf);
+    memset(&e, 0, sizeof e);
+    s = st_sim_new_capped(sc, -1, 500, &e);
+    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, "phases[1].set.limits.max_cells"),
+          "cap 500: a phase's limits.max_cells = 900 refused naming the phase's set (got '%s': %s)", e.field, e.message);
+    st_sim_free(s);
+    json_decref(sc);
+    /* More cells than the bound: refused before they are made (the grid names itself). */
+    snprintf(buf, sizeof buf, G, 30, 30, "");
+    sc = sq(buf);
+    memset(&e, 0, sizeof e);
+    s = st_sim_new_capped(sc, -1, 500, &e);
+    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, "cells.grid"),
+          "cap 500: a grid of 900 cells is refused naming cells.grid (got '%s': %s)", e.field, e.message);
+    st_sim_free(s);
+    /* Snapshots: one of 900 cells is refused naming cells; one whose scene names 5 000 is refused naming the
+     * field, and restored with an override within the bound. */
+    memset(&e, 0, sizeof e);
+    s = st_sim_new(sc, -1, &e);
+    json_decref(sc);
+    json_t *snap = s ? st_sim_snapshot(s) : NULL;
+    st_sim_free(s);
+    memset(&e, 0, sizeof e);
+    s = snap ? st_sim_from_snapshot_capped(snap, NULL, 500, &e) : NULL;
+    CHECK(snap && !s && e.code == ST_ERR_INVALID && !strcmp(e.field, "cells"),
+          "cap 500: a snapshot of 900 cells is refused naming cells (got '%s': %s)", e.field, e.message);
+    st_sim_free(s);
+    json_decref(snap);
+    snprintf(buf, sizeof buf, G, 10, 10, ", 'limits': {'max_cells': 5000}");
+    sc = sq(buf);
+    memset(&e, 0, sizeof e);
+    s = st_sim_new(sc, -1, &e);
+    json_decref(sc);
+    snap = s ? st_sim_snapshot(s) : NULL;
+    st_sim_free(s);
+    memset(&e, 0, sizeof e);
+    s = snap ? st_sim_from_snapshot_capped(snap, NULL, 500, &e) : NULL;
+    CHECK(snap && !s && e.code == ST_ERR_INVALID && !strcmp(e.field, "limits.max_cells"),
+          "cap 500: a snapshot whose scene names limits.max_cells = 5000 is refused naming it (got '%s': %s)", e.field,
+          e.message);
+    st_sim_free(s);
+    json_t *o = sq("{'limits.max_cells': 500}");
+    memset(&e, 0, sizeof e);
+    s = snap ? st_sim_from_snapshot_capped(snap, o, 500, &e) : NULL;
+    CHECK(s && s->n == 100 && s->P->max_cells == 500,
+          "cap 500: the same snapshot restored with limits.max_cells = 500 (%s)", e.message);
+    st_sim_free(s);
+    json_decref(o);
+    json_decref(snap);
+}
+
 int main(void) {
     test_base_valid();
     test_unknown_fields();
@@ -765,5 +858,6 @@ int main(void) {
     test_presets();
     test_params_table();
     test_units();
+    test_cells_cap();
     return CHECK_DONE();
 }
