@@ -753,14 +753,41 @@ static void test_units(void) {
 }
 
 /* A host's bound on the cells (st_sim_new_capped, st_sim_from_snapshot_capped: stratumd --max-cells). */
-static void test_cells_cap(void) {
-    const char *G = "{'domain': {'width': 30, 'depth': 30}, 'integrator': {'dt': 0.01}, 'cycle': {}, "
-                    "'forces': {'repulsion': {'k': 15}}, 'cells': {'grid': {'nx': %d, 'ny': %d}}%s}";
+static const char *CAP_G = "{'domain': {'width': 30, 'depth': 30}, 'integrator': {'dt': 0.01}, 'cycle': {}, "
+                           "'forces': {'repulsion': {'k': 15}}, 'cells': {'grid': {'nx': %d, 'ny': %d}}%s}";
+
+static json_t *cap_scene(int nx, const char *extra) {
     char buf[1024];
+    snprintf(buf, sizeof buf, CAP_G, nx, nx, extra);
+    return sq(buf);
+}
+
+/* The nx x nx grid scene with extra, created under cap 500: refused naming field. */
+static void cap_refuses(int nx, const char *extra, const char *field, const char *what) {
+    json_t *sc = cap_scene(nx, extra);
+    st_error e = {0};
+    st_sim *s = st_sim_new_capped(sc, -1, 500, &e);
+    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, field), "cap 500: %s, refused naming %s (got '%s': %s)", what,
+          field, e.field, e.message);
+    st_sim_free(s);
+    json_decref(sc);
+}
+
+/* A snapshot of the nx x nx grid scene with extra (uncapped). */
+static json_t *cap_snapshot(int nx, const char *extra) {
+    json_t *sc = cap_scene(nx, extra);
+    st_error e = {0};
+    st_sim *s = st_sim_new(sc, -1, &e);
+    json_t *snap = s ? st_sim_snapshot(s) : NULL;
+    st_sim_free(s);
+    json_decref(sc);
+    return snap;
+}
+
+static void test_cells_cap(void) {
     st_error e = {0};
     /* The default (100 000) becomes the bound; the same scene uncapped keeps it. */
-    snprintf(buf, sizeof buf, G, 20, 20, ", 'phases': [{'hours': 1}, {'hours': 1, 'set': {'pin_prolif': true}}]");
-    json_t *sc = sq(buf);
+    json_t *sc = cap_scene(20, ", 'phases': [{'hours': 1}, {'hours': 1, 'set': {'pin_prolif': true}}]");
     st_sim *s = st_sim_new_capped(sc, -1, 500, &e);
     CHECK(s && s->phases[0].p.max_cells == 500 && s->phases[1].p.max_cells == 500,
           "cap 500: the default limits.max_cells of both phases lowered to it (%s)", e.message);
@@ -783,52 +810,22 @@ static void test_cells_cap(void) {
     CHECK(s && s->P->max_cells == 100000, "uncapped: the default limits.max_cells stays 100 000");
     st_sim_free(s);
     json_decref(sc);
-    /* Named above the bound: at the top level, or in a phase's set (named as the phase wrote it). */
-    snprintf(buf, sizeof buf, G, 20, 20, ", 'limits': {'max_cells': 501}");
-    sc = sq(buf);
-    memset(&e, 0, sizeof e);
-    s = st_sim_new_capped(sc, -1, 500, &e);
-    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, "limits.max_cells"),
-          "cap 500: limits.max_cells = 501 refused naming it (got '%s': %s)", e.field, e.message);
-    st_sim_free(s);
-    json_decref(sc);
-    snprintf(buf, sizeof buf, G, 20, 20,
-             ", 'limits': {'max_cells': 400}, 'phases': [{'hours': 1}, {'hours': 1, 'set': {'limits.max_cells': 900}}]");
-    sc = sq(buf);
-    memset(&e, 0, sizeof e);
-    s = st_sim_new_capped(sc, -1, 500, &e);
-    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, "phases[1].set.limits.max_cells"),
-          "cap 500: a phase's limits.max_cells = 900 refused naming the phase's set (got '%s': %s)", e.field, e.message);
-    st_sim_free(s);
-    json_decref(sc);
-    /* More cells than the bound: refused before they are made (the grid names itself). */
-    snprintf(buf, sizeof buf, G, 30, 30, "");
-    sc = sq(buf);
-    memset(&e, 0, sizeof e);
-    s = st_sim_new_capped(sc, -1, 500, &e);
-    CHECK(!s && e.code == ST_ERR_INVALID && !strcmp(e.field, "cells.grid"),
-          "cap 500: a grid of 900 cells is refused naming cells.grid (got '%s': %s)", e.field, e.message);
-    st_sim_free(s);
+    /* Named above the bound, at the top level or in a phase's set (named as the phase wrote it); more cells than
+     * the bound, refused before they are made (the grid names itself). */
+    cap_refuses(20, ", 'limits': {'max_cells': 501}", "limits.max_cells", "limits.max_cells = 501");
+    cap_refuses(20, ", 'limits': {'max_cells': 400}, 'phases': [{'hours': 1}, {'hours': 1, 'set': {'limits.max_cells': 900}}]",
+                "phases[1].set.limits.max_cells", "a phase's limits.max_cells = 900");
+    cap_refuses(30, "", "cells.grid", "a grid of 900 cells");
     /* Snapshots: one of 900 cells is refused naming cells; one whose scene names 5 000 is refused naming the
      * field, and restored with an override within the bound. */
-    memset(&e, 0, sizeof e);
-    s = st_sim_new(sc, -1, &e);
-    json_decref(sc);
-    json_t *snap = s ? st_sim_snapshot(s) : NULL;
-    st_sim_free(s);
+    json_t *snap = cap_snapshot(30, "");
     memset(&e, 0, sizeof e);
     s = snap ? st_sim_from_snapshot_capped(snap, NULL, 500, &e) : NULL;
     CHECK(snap && !s && e.code == ST_ERR_INVALID && !strcmp(e.field, "cells"),
           "cap 500: a snapshot of 900 cells is refused naming cells (got '%s': %s)", e.field, e.message);
     st_sim_free(s);
     json_decref(snap);
-    snprintf(buf, sizeof buf, G, 10, 10, ", 'limits': {'max_cells': 5000}");
-    sc = sq(buf);
-    memset(&e, 0, sizeof e);
-    s = st_sim_new(sc, -1, &e);
-    json_decref(sc);
-    snap = s ? st_sim_snapshot(s) : NULL;
-    st_sim_free(s);
+    snap = cap_snapshot(10, ", 'limits': {'max_cells': 5000}");
     memset(&e, 0, sizeof e);
     s = snap ? st_sim_from_snapshot_capped(snap, NULL, 500, &e) : NULL;
     CHECK(snap && !s && e.code == ST_ERR_INVALID && !strcmp(e.field, "limits.max_cells"),
