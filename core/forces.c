@@ -45,18 +45,16 @@ static int bins_build(st_sim *s, const double *pos) {
         if (z < zmin) zmin = z;
         if (z > zmax) zmax = z;
     }
-    int nbx = (int)(p->width / rc), nby = (int)(p->depth / rc);
-    if (nbx < 1) nbx = 1;
-    if (nby < 1) nby = 1;
-    double span = zmax - zmin;
-    int nbz = (int)(span / rc) + 1;
-    if (nbz > 1 << 20) nbz = 1 << 20; /* absurd spans are caught by the guard; keep the list finite */
+    double span = zmax - zmin, wz;
+    if (!isfinite(span)) span = 0; /* (non-finite positions are the guard's; the bins stay finite) */
+    int nbx, nby, nbz;
+    st_bin_shape(p->width, p->depth, span, rc, n, &nbx, &nby, &nbz, &wz);
     s->nbx = nbx;
     s->nby = nby;
     s->nbz = nbz;
     s->bwx = p->width / nbx;
     s->bwy = p->depth / nby;
-    s->bwz = rc;
+    s->bwz = wz;
     s->zmin = zmin;
     long nb = (long)nbx * nby * nbz;
     if (nb + 1 > s->bins_cap) {
@@ -70,7 +68,7 @@ static int bins_build(st_sim *s, const double *pos) {
     s->nbins = (int)nb;
     int *start = s->bin_start;
     memset(start, 0, sizeof(int) * (size_t)(nb + 1));
-    double ibx = 1.0 / s->bwx, iby = 1.0 / s->bwy, ibz = 1.0 / rc;
+    double ibx = 1.0 / s->bwx, iby = 1.0 / s->bwy, ibz = 1.0 / wz;
     for (int i = 0; i < n; i++) {
         int bx = (int)(pos[3 * i] * ibx), by = (int)(pos[3 * i + 1] * iby), bz = (int)((pos[3 * i + 2] - zmin) * ibz);
         if (bx >= nbx) bx = nbx - 1;

@@ -437,6 +437,11 @@ int st_nlist_update(st_sim *s, const double *pos);
 void st_nlist_free(st_nlist *nl);
 int st_nlist_reserve(st_nlist *nl, int n);
 int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, double rl);
+/* Bins at least r wide over a w x d base (periodic) and a z span: floor(w / r) x floor(d / r) x (floor(span / r)
+ * + 1), but never more than 8 n + 65 536 of them: a base of few cells gets wider columns, cells spread far in z
+ * wider planes (*wz; else r). Bins wider than r give the same pairs. (Two cells 10^6 CD apart in z took 8 GB of
+ * empty bins and 30 s.) */
+void st_bin_shape(double w, double d, double span, double r, int n, int *nbx, int *nby, int *nbz, double *wz);
 /* The density guard (docs/scenes.md): the other cells within a cell's 27
  * bins of the list's width rc + skin, halved, averaged over the cells (the
  * bins are those of the last st_nlist_bins); *densest: the cell count of the

@@ -406,8 +406,30 @@ static int kernel_scratch(st_nlist *nl, int n) {
     return kernel_scratch_fit(nl, mb);
 }
 
+void st_bin_shape(double w, double d, double span, double r, int n, int *nbx, int *nby, int *nbz, double *wz) {
+    const double most = 8.0 * n + 65536;
+    double bx = floor(w / r), by = floor(d / r), bz = floor(span / r) + 1;
+    bx = bx > 1 ? bx : 1;
+    by = by > 1 ? by : 1;
+    if (bx * by > most) { /* a wide base of few cells: wider columns */
+        const double f = sqrt(bx * by / most);
+        bx = floor(bx / f) > 1 ? floor(bx / f) : 1;
+        by = floor(by / f) > 1 ? floor(by / f) : 1;
+    }
+    const double zcap = floor(most / (bx * by)) > 1 ? floor(most / (bx * by)) : 1;
+    *wz = r;
+    if (bz > zcap) { /* cells spread far in z: wider planes (span / zcap >= r here) */
+        bz = zcap;
+        *wz = span / bz > r ? span / bz : r;
+    }
+    *nbx = (int)bx;
+    *nby = (int)by;
+    *nbz = (int)bz;
+}
+
 /* The bin geometry shared by the list and the locality sort (sort.c): bins at
- * least rl wide, x and y periodic, z planes at multiples of rl. */
+ * least rl wide, x and y periodic, z planes at multiples of rl (wider, and
+ * columns too, where there would be more than 8 bins a cell: st_bin_shape). */
 int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, double rl) {
     double zmin = 0, zmax = 0;
     if (n) zmin = zmax = pos[2];
@@ -418,10 +440,9 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     }
     if (!isfinite(zmin) || !isfinite(zmax) || zmax - zmin > rl * (1 << 20)) zmin = zmax = 0;
     zmin = rl * floor(zmin / rl);
-    int nbx = (int)(p->width / rl), nby = (int)(p->depth / rl);
-    if (nbx < 1) nbx = 1;
-    if (nby < 1) nby = 1;
-    int nbz = (int)((zmax - zmin) / rl) + 1;
+    int nbx, nby, nbz;
+    double wz;
+    st_bin_shape(p->width, p->depth, zmax - zmin, rl, n, &nbx, &nby, &nbz, &wz);
     long nb = (long)nbx * nby * nbz;
     if (nb + 1 > nl->bins_cap) {
         long cap = nl->bins_cap ? nl->bins_cap : 64;
@@ -435,7 +456,7 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     nl->nbz = nbz;
     int *bs = nl->bin_start, *bc = nl->bin_cells, *cb = nl->cell_bin;
     memset(bs, 0, sizeof(int) * (size_t)(nb + 1));
-    double ibx = nbx / p->width, iby = nby / p->depth, ibz = 1.0 / rl;
+    double ibx = nbx / p->width, iby = nby / p->depth, ibz = 1.0 / wz;
     nl->pb_ok = 0; /* the build's cell list, if it was, is gone */
     nl->bibx = ibx;
     nl->biby = iby;

@@ -1025,8 +1025,56 @@ static void check_dense_fallback(void) {
     st_sim_free(s);
 }
 
+/* A base of 5 000 x 5 000 CD holding 30 clusters of 8 cells, spread from z = 0 to 9e5 CD, some across the
+ * periodic faces: far fewer bins than the 1e10 the list's width would give (st_bin_shape), and the forces of
+ * both the list and the plain cell list are the reference's. */
+static void check_sparse_bins(void) {
+    json_t *list = json_array();
+    unsigned long long st = 31;
+    const double W = 5000.0;
+    for (int c = 0; c < 30; c++) {
+        double cx = c % 3 == 0 ? 0.3 : W * urand(&st), cy = c % 5 == 0 ? W - 0.3 : W * urand(&st),
+               cz = c < 10 ? 3.0 * c : 9e5 * urand(&st);
+        for (int k = 0; k < 8; k++) {
+            double x = fmod(cx + 1.6 * urand(&st) - 0.8 + W, W), y = fmod(cy + 1.6 * urand(&st) - 0.8 + W, W);
+            json_array_append_new(list, json_pack("{s:f, s:f, s:f, s:s}", "x", x, "y", y, "z", cz + 1.6 * urand(&st),
+                                                  "type", "diff"));
+        }
+    }
+    json_t *scene = json_pack("{s:{s:f, s:f}, s:{s:o}, s:{s:{s:f}, s:{s:f, s:f}}, s:{s:f}}", "domain", "width", W, "depth",
+                              W, "cells", "list", list, "forces", "repulsion", "k", 15.0, "adhesion", "alpha", 0.02, "gamma",
+                              7.0, "integrator", "dt", 1e-4);
+    st_error e = {0};
+    st_sim *s = st_sim_new(scene, -1, &e);
+    json_decref(scene);
+    CHECK(s != NULL, "240 cells over 5 000 x 5 000 x 9e5 CD built (%s)", e.message);
+    if (!s) return;
+    int n = s->n;
+    double *F = malloc(sizeof(double) * 3 * (size_t)n), *G = malloc(sizeof(double) * 3 * (size_t)n),
+           *R = malloc(sizeof(double) * 3 * (size_t)n), *M = malloc(sizeof(double) * (size_t)n);
+    force_rebuild(s);
+    opt_pairs(s, s->pos, F);
+    long np = s->npairs, nb = (long)s->nl.nbx * s->nl.nby * s->nl.nbz;
+    s->nl.skin_set = -1;
+    opt_pairs(s, s->pos, G);
+    s->nl.skin_set = 0;
+    long nbp = (long)s->nbx * s->nby * s->nbz;
+    ref_pairs(s, s->pos, R, M);
+    CHECK(nb <= 8L * n + 65536 && nbp <= 8L * n + 65536, "sparse: the list's %ld bins and the cell list's %ld, at most 8 "
+          "per cell and 65 536", nb, nbp);
+    CHECK(np > 200 && s->npairs == np && rel_err(s, F, R, M) <= 1e-12 && rel_err(s, G, R, M) <= 1e-12,
+          "sparse: the list's and the plain cell list's forces are the reference's (%ld and %ld pairs; %.3g, %.3g)", np,
+          s->npairs, rel_err(s, F, R, M), rel_err(s, G, R, M));
+    free(F);
+    free(G);
+    free(R);
+    free(M);
+    st_sim_free(s);
+}
+
 int main(void) {
     check_exp_log();
+    check_sparse_bins();
     check_dense_fallback();
     check_law_cache();
     check_law_table();
