@@ -25,6 +25,7 @@
  * positions and the array order alone, never of when or how the list was
  * built: a snapshot restored mid-run builds its list at its first step and
  * goes on bit-identically. */
+#include <limits.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -478,9 +479,10 @@ int st_nlist_bins(st_nlist *nl, const st_params *p, const double *pos, int n, do
     return 0;
 }
 
-double st_nlist_near_estimate(const st_nlist *nl, int n, int *densest) {
+double st_nlist_near_estimate(const st_nlist *nl, int n, int *densest, long *most) {
     const int *bs = nl->bin_start;
     int nb[27], top = 0;
+    long mx = 0;
     double e = 0;
     for (int bz = 0; bz < nl->nbz; bz++)
         for (int by = 0; by < nl->nby; by++)
@@ -492,19 +494,26 @@ double st_nlist_near_estimate(const st_nlist *nl, int n, int *densest) {
                 long near = 0;
                 for (int q = 0; q < m; q++) near += bs[nb[q] + 1] - bs[nb[q]];
                 e += (double)c * (double)(near - 1);
+                mx = near - 1 > mx ? near - 1 : mx;
             }
     if (densest) *densest = top;
+    if (most) *most = mx;
     return n > 0 ? 0.5 * e / n : 0;
 }
 
+/* Past either bound of the density guard? */
+static int past_bounds(double e, long most) { return e > ST_NL_MAX_NEAR || most > ST_NL_MAX_CLUMP; }
+
 /* The build's guard: the estimate only where the fullest bin allows it to
- * pass the bound (no cell has more than 27 bins' worth of others). */
+ * pass a bound (no cell has more than 27 bins' worth of others). */
 static int too_dense(const st_nlist *nl, int n) {
     const int *bs = nl->bin_start;
-    long nb = (long)nl->nbx * nl->nby * nl->nbz;
+    long nb = (long)nl->nbx * nl->nby * nl->nbz, most = 0;
     int top = 0;
     for (long b = 0; b < nb; b++) top = bs[b + 1] - bs[b] > top ? bs[b + 1] - bs[b] : top;
-    return 0.5 * (27.0 * top - 1) > ST_NL_MAX_NEAR && st_nlist_near_estimate(nl, n, NULL) > ST_NL_MAX_NEAR;
+    if (!past_bounds(0.5 * (27.0 * top - 1), 27L * top - 1)) return 0;
+    double e = st_nlist_near_estimate(nl, n, NULL, &most);
+    return past_bounds(e, most);
 }
 
 /* A scene's (or a snapshot's) cells packed so densely that the list would
@@ -519,13 +528,15 @@ st_status st_cells_density_check(st_sim *s, st_error *err) {
     if (st_nlist_reserve(&s->nl, s->n) || st_nlist_bins(&s->nl, p, s->pos, s->n, rl))
         return st_error_set(err, ST_ERR_NOMEM, "cells", "out of memory");
     int top = 0;
-    double e = st_nlist_near_estimate(&s->nl, s->n, &top);
-    if (e <= ST_NL_MAX_NEAR) return ST_OK;
-    double vol = (p->width / s->nl.nbx) * (p->depth / s->nl.nby) * rl;
+    long most = 0;
+    double e = st_nlist_near_estimate(&s->nl, s->n, &top, &most);
+    if (!past_bounds(e, most)) return ST_OK;
+    double vol = (p->width / s->nl.nbx) * (p->depth / s->nl.nby) / s->nl.bibz;
     return st_error_set(err, ST_ERR_INVALID, "cells",
                         "the cells are packed far too densely for cells 1 CD across: on average %.0f other cells "
-                        "within reach of each (at most %d; a tissue of touching cells has ~200), up to %d cells "
-                        "in one %.3g CD^3 bin", e, ST_NL_MAX_NEAR, top, vol);
+                        "within reach of each (at most %d; a tissue of touching cells has ~200), up to %ld within "
+                        "reach of one (at most %d), up to %d cells in one %.3g CD^3 bin",
+                        e, ST_NL_MAX_NEAR, most, ST_NL_MAX_CLUMP, top, vol);
 }
 
 int st_nlist_reserve(st_nlist *nl, int n) {
@@ -676,6 +687,7 @@ static inline int first_after(const int *bc, int e0, int e1, int i) {
  * *cap), and the 16 a scan may write beyond, and a row's slack. -1: out of
  * memory. */
 static int grow_buf(int **buf, long *cap, long need) {
+    if (need > (long)INT_MAX - 65536) return -1; /* the rows' start and stop are ints: the plain cell list instead */
     long c = st_next_cap(*cap, *cap + 1, 4096);
     c = st_next_cap(c, need + 16 + ST_NL_TAIL, 4096);
     if (st_grow((void **)buf, sizeof(int), c)) return -1;

@@ -99,7 +99,7 @@ static int positions_by_id(const st_sim *s, double *pos) {
 
 /* Repeat k of one configuration of the scene for hours h: the first keeps
  * the counters and the final positions (by id), every one its wall time. */
-static st_status run_once(json_t *base, double hours, run_t *r, int k, st_error *err) {
+static st_status run_once(json_t *base, double hours, run_t *r, int k, int cap, st_error *err) {
     json_t *sc = json_deep_copy(base);
     set_str(sc, "integrator.method", r->method);
     set_num(sc, "integrator.dt", r->dt);
@@ -107,7 +107,7 @@ static st_status run_once(json_t *base, double hours, run_t *r, int k, st_error 
     set_num(sc, "stats.interval", 2 * hours + 1); /* no sampling inside the timed span */
     json_object_del(sc, "hours");
     st_error e = {0};
-    st_sim *s = st_sim_new(sc, -1, &e);
+    st_sim *s = st_sim_new_capped(sc, -1, cap, &e);
     json_decref(sc);
     if (!s) return st_error_set(err, e.code, e.field, "bench numerics: %s", e.message);
     double w0 = now_s();
@@ -200,7 +200,7 @@ static void cost_at(const run_t *r, int nr, const char *method, double target, d
 }
 
 static st_status bench_case(const char *name, json_t *scene, double hours, double event_dt, int quick, int repeats,
-                            json_t *out, st_error *err) {
+                            int cap, json_t *out, st_error *err) {
     static const double euler_dt_off[] = {1.0 / 30, 1.0 / 60, 1.0 / 120, 1.0 / 240, 1.0 / 480, 1.0 / 960, 0};
     static const double euler_dt_mem[] = {1.0 / 120, 1.0 / 240, 1.0 / 480, 1.0 / 960, 0};
     static const double tol_bs[] = {1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 0};
@@ -221,7 +221,7 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
         runs[nr++] = (run_t){.method = "euler", .dt = edt[k]};
     }
     run_t ref = {.method = "bs23", .dt = event_dt, .tol = quick ? 1e-8 : 1e-9};
-    st_status rc = run_once(scene, hours, &ref, 0, err);
+    st_status rc = run_once(scene, hours, &ref, 0, cap, err);
     wall_stats(&ref);
     if (!rc && ref.rc) {
         rc = st_error_set(err, ST_ERR_UNSTABLE, "scene", "bench numerics: the reference run failed: %s", ref.msg);
@@ -235,7 +235,7 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     if (!rc && !quick && edt == euler_dt_off) {
         for (int extra = 0; extra <= 4 && nr > 0 && !rc; extra++) {
             run_t *last = &runs[nr - 1];
-            if (last->nw == 0 && (rc = run_once(scene, hours, last, 0, err))) break;
+            if (last->nw == 0 && (rc = run_once(scene, hours, last, 0, cap, err))) break;
             errors(last, &ref, ref_w, ref_d);
             if (last->rc || !(last->rms > 1e-4) || extra == 4) break;
             runs[nr] = (run_t){.method = "euler", .dt = 0.5 * last->dt};
@@ -262,7 +262,7 @@ static st_status bench_case(const char *name, json_t *scene, double hours, doubl
     if (repeats > 16) repeats = 16;
     for (int k = 0; k < repeats && !rc; k++) /* round-robin: see the top of the file */
         for (int q = 0; q < nr && !rc; q++)
-            if (runs[q].nw <= k) rc = run_once(scene, hours, &runs[q], k, err);
+            if (runs[q].nw <= k) rc = run_once(scene, hours, &runs[q], k, cap, err);
     for (int q = 0; q < nr; q++) wall_stats(&runs[q]);
     if (rc) goto done;
     for (int k = 0; k < nr; k++) {
@@ -411,6 +411,10 @@ st_status st_bench_numerics_check(const json_t *options, st_error *err) {
 }
 
 json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err) {
+    return st_bench_numerics_capped(scene_or_null, options, 0, err);
+}
+
+json_t *st_bench_numerics_capped(json_t *scene_or_null, json_t *options, int max_cells, st_error *err) {
     bn_opts o;
     if (parse_options(options, &o, err)) return NULL;
     int quick = o.quick, seeds = o.seeds, repeats = o.repeats, want_off = o.want_off, want_mem = o.want_mem;
@@ -430,12 +434,12 @@ json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err)
         rc = st_phases_build(sc, &ph, &n, err);
         double edt = rc ? 0 : ph[0].p.dt;
         free(ph);
-        if (!rc) rc = bench_case("scene", sc, hours, edt, quick, repeats, cases, err);
+        if (!rc) rc = bench_case("scene", sc, hours, edt, quick, repeats, max_cells, cases, err);
         json_decref(sc);
     } else {
         json_t *a = st_scene_preset("mechanics"), *b = st_scene_preset("mechanics-membrane");
-        if (want_off) rc = bench_case("events-off", a, hours_off, 0.25, quick, repeats, cases, err);
-        if (!rc && want_mem) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, repeats, cases, err);
+        if (want_off) rc = bench_case("events-off", a, hours_off, 0.25, quick, repeats, 0, cases, err);
+        if (!rc && want_mem) rc = bench_case("membrane", b, hours, 1.0 / 120, quick, repeats, 0, cases, err);
         json_decref(a);
         json_decref(b);
     }

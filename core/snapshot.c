@@ -311,7 +311,6 @@ st_sim *st_sim_from_snapshot_capped(json_t *snap, json_t *overrides, int max_cel
             bad(err, "cells.sibling_index", "links are not mutual");
             goto fail;
         }
-    if (st_cells_density_check(s, err)) goto fail;
     s->t = jget(json_object_get(snap, "t"));
     s->steps = (long)json_integer_value(json_object_get(snap, "steps"));
     s->t_dt0 = jget(json_object_get(snap, "t_dt0"));
@@ -490,6 +489,7 @@ st_sim *st_sim_from_snapshot_capped(json_t *snap, json_t *overrides, int max_cel
             goto fail;
         }
     }
+    if (st_cells_density_check(s, err)) goto fail; /* (after the overrides, which may name the pair forces) */
     return s;
 fail:
     json_decref(scene_own); /* (NULL once configured) */

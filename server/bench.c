@@ -41,7 +41,7 @@ static void *bench_main(void *arg) {
     sd_bench *b = arg;
     st_error err = {0};
     double t0 = sd_now();
-    json_t *rep = st_bench_numerics(b->scene, b->options, &err);
+    json_t *rep = st_bench_numerics_capped(b->scene, b->options, sd_cfg.max_cells, &err);
     pthread_mutex_lock(&bench_mu);
     b->wall_s = sd_now() - t0;
     if (rep) {

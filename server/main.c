@@ -103,6 +103,12 @@ static void sd_start_demo(const char *scene_name) {
     json_t *name = json_string(scene_name);
     json_t *scene = st_scene_resolve(name, &err);
     json_decref(name);
+    json_t *mc = json_object_get(json_object_get(scene, "limits"), "max_cells");
+    if (json_is_integer(mc) && json_integer_value(mc) > sd_cfg.max_cells) { /* a preset's 20 000 over a small --max-cells */
+        json_t *cap = json_integer(sd_cfg.max_cells);
+        st_scene_override(scene, "limits.max_cells", cap, &err);
+        json_decref(cap);
+    }
     st_sim *sim = scene ? st_sim_new_capped(scene, 1, sd_cfg.max_cells, &err) : NULL;
     json_decref(scene);
     if (!sim) {

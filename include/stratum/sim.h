@@ -176,6 +176,9 @@ json_t *st_snapshot_tile(json_t *snapshot, int k, int dephase, st_error *err);
  * min); returns a new JSON report or NULL with *err set (err->field names the
  * option as "options.<key>"). */
 json_t *st_bench_numerics(json_t *scene_or_null, json_t *options, st_error *err);
+/* The same with a host's bound on a posted scene's cells (st_sim_new_capped; the
+ * built-in cases are fixed presets and run as they are). */
+json_t *st_bench_numerics_capped(json_t *scene_or_null, json_t *options, int max_cells, st_error *err);
 /* The same options checked without running anything: ST_OK or *err set. */
 st_status st_bench_numerics_check(const json_t *options, st_error *err);
 

@@ -269,6 +269,17 @@ static void test_cells(void) {
         st_error ed = {0};
         st_sim *sd = build(DENSE_SCENE("", "60", "0.05"), &ed);
         CHECK(sd != NULL, "the same cells without pair forces are accepted (no list to build: %s)", ed.message);
+        if (sd) { /* their snapshot, restored with overrides that name a pair force, is refused */
+            json_t *snap = st_sim_snapshot(sd), *o = sq("{'forces.repulsion': {'k': 15}}");
+            memset(&ed, 0, sizeof ed);
+            st_sim *r = st_sim_from_snapshot(snap, o, &ed);
+            CHECK(!r && ed.code == ST_ERR_INVALID && !strcmp(ed.field, "cells"),
+                  "their snapshot restored with repulsion named is refused naming 'cells' (got '%s': %s)", ed.field,
+                  ed.message);
+            st_sim_free(r);
+            json_decref(o);
+            json_decref(snap);
+        }
         st_sim_free(sd);
         memset(&ed, 0, sizeof ed);
         sd = build(DENSE_SCENE("'forces': {'repulsion': {'k': 15}, 'adhesion': {'alpha': 0.02, 'gamma': 7}}, ", "12", "0.8"), &ed);
@@ -297,6 +308,25 @@ static void test_cells(void) {
         st_sim_free(sd);
     }
 #undef DENSE_SCENE
+    { /* A clump among sparse cells: 9 000 cells in a 1 CD cube and 12 000 on a 150 x 80 CD base around it average
+       * ~1 950 others in reach (within the first bound), but one cell has ~9 000 (past the second). */
+        json_t *list = json_array();
+        for (int k = 0; k < 9000; k++)
+            json_array_append_new(list, json_pack("{s:f, s:f, s:f}", "x", 75.0 + (k % 21) / 21.0, "y",
+                                                  40.0 + (k / 21 % 21) / 21.0, "z", (k / 441) / 21.0));
+        for (int k = 0; k < 12000; k++)
+            json_array_append_new(list, json_pack("{s:f, s:f, s:f}", "x", 0.5 + k % 150, "y", 0.5 + (k / 150) % 80, "z", 0.0));
+        json_t *sc = json_pack("{s:{s:f, s:f}, s:{s:{s:f}, s:{s:f, s:f}}, s:{s:f}, s:{s:i}, s:{s:o}}", "domain", "width",
+                               150.0, "depth", 80.0, "forces", "repulsion", "k", 15.0, "adhesion", "alpha", 0.02, "gamma",
+                               7.0, "integrator", "dt", 1e-4, "limits", "max_cells", 30000, "cells", "list", list);
+        st_error ed = {0};
+        st_sim *sd = st_sim_new(sc, -1, &ed);
+        CHECK(!sd && ed.code == ST_ERR_INVALID && !strcmp(ed.field, "cells") && strstr(ed.message, "within reach of one"),
+              "9 000 cells clumped in a 1 CD cube among 12 000 sparse ones are refused naming 'cells' (got '%s': %s)",
+              ed.field, ed.message);
+        st_sim_free(sd);
+        json_decref(sc);
+    }
     /* Valid lists: a well-formed pair; ids given for some cells only. */
     st_error e = {0};
     st_sim *s = build(LIST_SCENE("{'list': [{'x': 1, 'y': 1, 'z': 0, 'id': 1, 'sibling': 2, 'age': 0.5},"
@@ -815,7 +845,28 @@ static void test_cells_cap(void) {
     cap_refuses(20, ", 'limits': {'max_cells': 501}", "limits.max_cells", "limits.max_cells = 501");
     cap_refuses(20, ", 'limits': {'max_cells': 400}, 'phases': [{'hours': 1}, {'hours': 1, 'set': {'limits.max_cells': 900}}]",
                 "phases[1].set.limits.max_cells", "a phase's limits.max_cells = 900");
+    cap_refuses(20, ", 'limits.max_cells': 501", "limits.max_cells", "limits.max_cells = 501 as a dotted key");
     cap_refuses(30, "", "cells.grid", "a grid of 900 cells");
+    { /* the work-precision report of a posted scene runs it under the bound too */
+        json_t *g = cap_scene(30, ""), *opts = sq("{'quick': true, 'hours': 0.01}");
+        memset(&e, 0, sizeof e);
+        json_t *rep = st_bench_numerics_capped(g, opts, 500, &e);
+        CHECK(!rep && e.code == ST_ERR_INVALID && !strcmp(e.field, "cells.grid"),
+              "cap 500: bench numerics of a scene of 900 cells refused naming cells.grid (got '%s': %s)", e.field,
+              e.message);
+        json_decref(rep);
+        json_decref(opts);
+        json_decref(g);
+    }
+    /* A phase whose set replaces "limits" without max_cells gets the default again: lowered, not refused. */
+    sc = cap_scene(20, ", 'limits': {'max_cells': 400}, 'phases': [{'hours': 1}, {'hours': 1, 'set': {'limits': "
+                       "{'movement_threshold': 1}}}]");
+    memset(&e, 0, sizeof e);
+    s = st_sim_new_capped(sc, -1, 500, &e);
+    CHECK(s && s->phases[0].p.max_cells == 400 && s->phases[1].p.max_cells == 500,
+          "cap 500: a phase's set replacing limits without max_cells: its default lowered to the bound (%s)", e.message);
+    st_sim_free(s);
+    json_decref(sc);
     /* Snapshots: one of 900 cells is refused naming cells; one whose scene names 5 000 is refused naming the
      * field, and restored with an override within the bound. */
     json_t *snap = cap_snapshot(30, "");
