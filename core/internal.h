@@ -446,7 +446,7 @@ void st_bin_shape(double w, double d, double span, double r, int n, int *nbx, in
  * bins of the list's width rc + skin, halved, averaged over the cells (the
  * bins are those of the last st_nlist_bins); *densest: the cell count of the
  * fullest bin; *most: the most other cells in one cell's 27 bins. The filled
- * tissue (10 x 10 or 100 x 100 CD) reads 186-215, its most ~650. */
+ * tissue (10 x 10 or 100 x 100 CD) reads 186-215, its most 483-550. */
 double st_nlist_near_estimate(const st_nlist *nl, int n, int *densest, long *most);
 #define ST_NL_MAX_NEAR 2048  /* beyond it (or ST_NL_MAX_CLUMP) a scene's cells are refused and a build takes the */
 #define ST_NL_MAX_CLUMP 8192 /* plain cell list: on average, and for any one cell (a clump among sparse cells) */
