@@ -64,6 +64,7 @@ typedef struct st_params {
 
     double stats_interval;   /* Sampling interval, h. Default: 6. */
     int max_cells;           /* Division beyond this stops the job. Default: 100000. */
+    int max_cells_given;     /* 1: the scene (or the phase's set) named limits.max_cells; 0: the default */
     double movement_threshold; /* Largest allowed displacement per step, CD. Default: 1.5. */
 
     /* parallel (threads.c): threads of the pair-force kernel. Default: 1. */

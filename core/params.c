@@ -191,6 +191,7 @@ static st_status parse_obj(json_t *obj, const char *path, const char *shown, st_
                 return st_error_set(err, ST_ERR_INVALID, fshown, "'%s' = %g is out of range [%g, %g]", fshown, x,
                                     d->lo, d->hi);
             *(int *)b = (int)x;
+            if (d->off == offsetof(st_params, max_cells)) p->max_cells_given = 1; /* (a host's bound refuses it, lowers the default) */
             break;
         }
         case PT_BOOL:

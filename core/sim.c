@@ -217,35 +217,33 @@ void st_sim_free(st_sim *s) {
     free(s);
 }
 
-/* Where phase q's limits.max_cells comes from, into f: the last phase up to
- * q whose set names it, else the scene's top level (as "limits": {...} or
- * the dotted key); 0 if neither does, or a set in between replaces
- * "limits" without it (the default). */
-static int names_max_cells(const json_t *scene, int q, char *f, size_t fcap) {
+/* The field to name for phase q's limits.max_cells, into f: the last phase
+ * up to q whose set names it, else the scene's top level. */
+static void max_cells_field(const json_t *scene, int q, char *f, size_t fcap) {
     const json_t *phases = json_object_get(scene, "phases");
     for (int k = q < (int)json_array_size(phases) ? q : (int)json_array_size(phases) - 1; k >= 0; k--) {
-        const json_t *set = json_object_get(json_array_get(phases, (size_t)k), "set"),
-                     *lim = json_object_get(set, "limits");
-        if (json_object_get(set, "limits.max_cells") || json_object_get(lim, "max_cells")) {
+        const json_t *set = json_object_get(json_array_get(phases, (size_t)k), "set");
+        if (json_object_get(set, "limits.max_cells") || json_object_get(json_object_get(set, "limits"), "max_cells")) {
             snprintf(f, fcap, "phases[%d].set.limits.max_cells", k);
-            return 1;
+            return;
         }
-        if (lim) return 0; /* "limits" replaced without max_cells: its default from this phase on */
     }
     snprintf(f, fcap, "limits.max_cells");
-    return json_object_get(json_object_get(scene, "limits"), "max_cells") || json_object_get(scene, "limits.max_cells");
 }
 
 st_status st_phases_cap_cells(const json_t *scene, st_phase *ph, int n, int cap, st_error *err) {
     if (cap <= 0) return ST_OK;
     for (int q = 0; q < n; q++) {
         if (ph[q].p.max_cells <= cap) continue;
+        if (!ph[q].p.max_cells_given) { /* the default: lowered to the bound */
+            ph[q].p.max_cells = cap;
+            continue;
+        }
         char f[96];
-        if (names_max_cells(scene, q, f, sizeof f))
-            return st_error_set(err, ST_ERR_INVALID, f,
-                                "'%s' = %d is over this host's bound of %d cells per simulation (stratumd --max-cells)",
-                                f, ph[q].p.max_cells, cap);
-        ph[q].p.max_cells = cap; /* the default: lowered to the bound */
+        max_cells_field(scene, q, f, sizeof f);
+        return st_error_set(err, ST_ERR_INVALID, f,
+                            "'%s' = %d is over this host's bound of %d cells per simulation (stratumd --max-cells)", f,
+                            ph[q].p.max_cells, cap);
     }
     return ST_OK;
 }
