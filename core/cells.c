@@ -113,11 +113,6 @@ static st_status check_keys(json_t *o, const char *const *allowed, const char *p
 }
 
 /* A grid: nx x ny (x nz layers) cells spread evenly over the base. */
-/* The words a cell-count error adds when limits.max_cells is the host's bound. */
-static const char *host_bound(const st_sim *s) {
-    return s->cells_cap > 0 && s->P->max_cells == s->cells_cap ? " (this host's bound: stratumd --max-cells)" : "";
-}
-
 static st_status init_grid(st_sim *s, json_t *g, st_error *err) {
     static const char *const keys[] = {"nx", "ny", "nz", "z", "dz", "type", "jitter", NULL};
     if (!json_is_object(g)) return st_error_set(err, ST_ERR_INVALID, "cells.grid", "'cells.grid' must be an object");
@@ -137,7 +132,7 @@ static st_status init_grid(st_sim *s, json_t *g, st_error *err) {
     double total = nx * ny * nz;
     if (total > s->P->max_cells)
         return st_error_set(err, ST_ERR_INVALID, "cells.grid", "the grid has %.0f cells, over limits.max_cells = %d%s",
-                            total, s->P->max_cells, host_bound(s));
+                            total, s->P->max_cells, st_host_bound(s));
     if (st_cells_reserve(s, (int)total + 64)) return st_error_set(err, ST_ERR_NOMEM, "cells", "out of memory");
     double hx = s->P->width / nx, hy = s->P->depth / ny;
     for (int k = 0; k < (int)nz; k++)
@@ -171,7 +166,7 @@ static st_status init_list(st_sim *s, json_t *list, st_error *err) {
     size_t n = json_array_size(list);
     if (n > (size_t)s->P->max_cells)
         return st_error_set(err, ST_ERR_INVALID, "cells.list", "the list has %zu cells, over limits.max_cells = %d%s", n,
-                            s->P->max_cells, host_bound(s));
+                            s->P->max_cells, st_host_bound(s));
     if (st_cells_reserve(s, (int)n + 64)) return st_error_set(err, ST_ERR_NOMEM, "cells", "out of memory");
     long long maxid = -1;
     json_t *c;

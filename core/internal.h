@@ -405,6 +405,8 @@ st_status st_phases_build(json_t *scene, st_phase **phases, int *n, st_error *er
 /* sim.c: the host's bound (cap > 0) on the phases' limits.max_cells: one the scene names above it is refused,
  * the default above it lowered to it. */
 st_status st_phases_cap_cells(const json_t *scene, st_phase *ph, int n, int cap, st_error *err);
+/* The words a cell-count error adds where limits.max_cells is the host's bound ("" elsewhere). */
+const char *st_host_bound(const st_sim *s);
 
 /* cells.c */
 st_status st_cells_reserve(st_sim *s, int cap);

@@ -231,6 +231,10 @@ static void max_cells_field(const json_t *scene, int q, char *f, size_t fcap) {
     snprintf(f, fcap, "limits.max_cells");
 }
 
+const char *st_host_bound(const st_sim *s) {
+    return s->cells_cap > 0 && s->P->max_cells == s->cells_cap ? " (this host's bound: stratumd --max-cells)" : "";
+}
+
 st_status st_phases_cap_cells(const json_t *scene, st_phase *ph, int n, int cap, st_error *err) {
     if (cap <= 0) return ST_OK;
     for (int q = 0; q < n; q++) {
@@ -416,9 +420,7 @@ static st_status check_max_cells(st_sim *s, st_error *err) {
     return st_error_set(err, ST_ERR_MAX_CELLS, "limits.max_cells",
                         "at t = %.6g h (step %ld), %ld divisions would take %ld cells past limits.max_cells = %d%s; "
                         "the state is kept as it was before this step",
-                        s->t, s->steps, ready, after, p->max_cells,
-                        s->cells_cap > 0 && p->max_cells == s->cells_cap ? " (this host's bound: stratumd --max-cells)"
-                                                                         : "");
+                        s->t, s->steps, ready, after, p->max_cells, st_host_bound(s));
 }
 
 static st_status divide(st_sim *s, st_error *err) {

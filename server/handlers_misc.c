@@ -22,9 +22,8 @@ void sd_h_params(sd_req *r) {
     size_t i;
     json_t *d;
     json_array_foreach(p, i, d) {
-        if (strcmp(json_string_value(json_object_get(d, "path")) ? json_string_value(json_object_get(d, "path")) : "",
-                   "limits.max_cells"))
-            continue;
+        const char *path = json_string_value(json_object_get(d, "path"));
+        if (!path || strcmp(path, "limits.max_cells")) continue;
         if (json_number_value(json_object_get(d, "max")) > sd_cfg.max_cells)
             json_object_set_new(d, "max", json_real(sd_cfg.max_cells));
         if (json_number_value(json_object_get(d, "default")) > sd_cfg.max_cells)
